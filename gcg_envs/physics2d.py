@@ -1,0 +1,147 @@
+"""pymunk world of the 2D hallway: the static layout and one car driven by a kinematic bicycle.
+
+The car is a dynamic pymunk box whose velocity is set at every physics sub-step from the bicycle
+model, so pymunk detects and resolves its contacts with walls and obstacles. Sub-steps are short
+enough (``max_substep_distance``, a fraction of the car's size) that nothing can tunnel through a
+wall at any allowed speed.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+import pymunk
+
+from gcg_envs.drive import DriveResult
+from gcg_envs.layout import Layout
+
+__all__ = ["CAR", "OBSTACLE", "WALL", "CarWorld"]
+
+# pymunk collision types
+CAR, WALL, OBSTACLE = 1, 2, 3
+_CAR_CATEGORY = 0b10  # shape-filter category of the car, so ray queries can exclude it
+
+
+class CarWorld:
+    """A pymunk space holding the car and the static geometry of one layout at a time.
+
+    The space and its shapes live as long as the env: :meth:`set_layout` moves pooled obstacle
+    shapes into place (and adds or removes shapes only when the counts change), which is far
+    cheaper than building a new space at every reset.
+
+    :param length: car length [m].
+    :param width: car width [m].
+    :param wheelbase: axle distance of the kinematic bicycle [m].
+    :param max_substep_distance: longest move per physics sub-step [m].
+    """
+
+    #: Filter that lets a query see everything but the car.
+    query_filter = pymunk.ShapeFilter(mask=pymunk.ShapeFilter.ALL_MASKS() ^ _CAR_CATEGORY)
+
+    def __init__(self, length: float, width: float, wheelbase: float,
+                 max_substep_distance: float) -> None:
+        self.wheelbase = wheelbase
+        self.max_substep_distance = max_substep_distance
+        self.space = space = pymunk.Space()
+        space.collision_slop = 0.005  # [m] default 0.1 is far too loose at this scale
+        mass = 1.0
+        self.body = pymunk.Body(mass, pymunk.moment_for_box(mass, (length, width)))
+        self.car_shape = pymunk.Poly.create_box(self.body, (length, width))
+        self.car_shape.collision_type = CAR
+        self.car_shape.friction = 0.0
+        self.car_shape.filter = pymunk.ShapeFilter(categories=_CAR_CATEGORY)
+        space.add(self.body, self.car_shape)
+        space.on_collision(CAR, None, pre_solve=self._on_contact)
+        self._contact = False
+        self._pose = (0.0, 0.0, 0.0)
+        self._walls: list[pymunk.Segment] = []
+        self._wall_data: np.ndarray = np.zeros((0, 4))
+        self._circles: list[pymunk.Circle] = []
+        self._boxes: list[pymunk.Poly] = []
+
+    def _resize(self, pool: list, n: int, make: Callable[[], pymunk.Shape]) -> None:
+        while len(pool) < n:
+            shape = make()
+            shape.collision_type = OBSTACLE
+            shape.friction = 0.0
+            self.space.add(shape)
+            pool.append(shape)
+        while len(pool) > n:
+            self.space.remove(pool.pop())
+
+    def set_layout(self, layout: Layout) -> None:
+        """Use ``layout``'s walls and obstacles and put the car, at rest, on ``layout.spawn``."""
+        static = self.space.static_body
+        if self._wall_data is not layout.walls and not np.array_equal(self._wall_data,
+                                                                        layout.walls):
+            if self._walls:
+                self.space.remove(*self._walls)
+            self._walls = []
+            for x0, y0, x1, y1 in layout.walls.tolist():
+                wall = pymunk.Segment(static, (x0, y0), (x1, y1), 0.0)
+                wall.collision_type = WALL
+                wall.friction = 0.0
+                self._walls.append(wall)
+            self.space.add(*self._walls)
+        self._wall_data = layout.walls
+        self._resize(self._circles, len(layout.circles), lambda: pymunk.Circle(static, 1.0))
+        for shape, (x, y, radius) in zip(self._circles, layout.circles.tolist(), strict=True):
+            shape.unsafe_set_radius(radius)
+            shape.unsafe_set_offset((x, y))
+        square = [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)]
+        self._resize(self._boxes, len(layout.boxes), lambda: pymunk.Poly(static, square))
+        for shape, corners in zip(self._boxes, layout.box_corners.tolist(), strict=True):
+            shape.unsafe_set_vertices(corners)
+        self.space.reindex_static()
+        x, y, heading = layout.spawn.tolist()
+        self.body.position = (x, y)
+        self.body.angle = heading
+        self.body.velocity = (0.0, 0.0)
+        self.body.angular_velocity = 0.0
+        self.space.reindex_shapes_for_body(self.body)
+        self._read_pose()
+
+    def _on_contact(self, arbiter: pymunk.Arbiter, space: pymunk.Space, data: object) -> None:
+        self._contact = True
+
+    @property
+    def pose(self) -> tuple[float, float, float]:
+        """Car centre x, y [m] and heading [rad] (unwrapped: it counts whole turns)."""
+        return self._pose
+
+    def _read_pose(self) -> None:
+        x, y = self.body.position
+        self._pose = (x, y, self.body.angle)
+
+    def drive(
+        self, speed: float, steering: float, duration: float, stop_on_contact: bool = True
+    ) -> DriveResult:
+        """Drive with constant speed and steering angle, then stop the car.
+
+        :param speed: signed speed along the heading [m/s] (negative reverses).
+        :param steering: front-wheel angle [rad], positive turns left when driving forward.
+        :param duration: simulated time [s].
+        :param stop_on_contact: end at the first sub-step with a contact.
+        """
+        n = max(1, math.ceil(abs(speed) * duration / self.max_substep_distance))
+        dt = duration / n
+        omega = speed * math.tan(steering) / self.wheelbase  # [rad/s]
+        body, step = self.body, self.space.step
+        self._contact = False
+        collided, collision_speed, time = False, 0.0, duration
+        for i in range(n):
+            angle = body.angle
+            body.velocity = (speed * math.cos(angle), speed * math.sin(angle))
+            body.angular_velocity = omega
+            step(dt)
+            if self._contact and not collided:
+                collided, collision_speed = True, abs(speed)
+                if stop_on_contact:
+                    time = (i + 1) * dt
+                    break
+        body.velocity = (0.0, 0.0)
+        body.angular_velocity = 0.0
+        self._read_pose()
+        return DriveResult(time=time, collided=collided, collision_speed=collision_speed)
