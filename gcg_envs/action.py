@@ -62,8 +62,9 @@ class ContinuousAction(ActionType):
         try:
             a = np.asarray(action, dtype=np.float64)
         except (TypeError, ValueError) as error:
-            raise ValueError(f"action {action!r} is not a number array; the action space is "
-                             f"{self._space}") from error
+            raise ValueError(f"action {action!r} is not a number array: expected shape "
+                             f"{self._space.shape} with values in [-1, 1] (action space "
+                             f"{self._space})") from error
         shape = self._space.shape
         if a.shape != shape:
             raise ValueError(f"action {action!r} has shape {a.shape}; expected shape {shape} "

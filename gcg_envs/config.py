@@ -230,6 +230,19 @@ def validate_config(config: Mapping[str, Any]) -> None:
             f"config['car']['wheelbase'] = {car['wheelbase']!r} is not allowed: must be <= "
             f"config['car']['length'] = {car['length']!r}"
         )
+    if config["max_substep_distance"] > car["width"] / 2:
+        raise ValueError(
+            f"config['max_substep_distance'] = {config['max_substep_distance']!r} is not allowed: "
+            f"must be <= config['car']['width'] / 2 = {car['width'] / 2!r}, so that no contact is "
+            "resolved to the wrong side of a wall (tunnelling)"
+        )
+    half_diagonal = math.hypot(car["length"], car["width"]) / 2
+    if clutter["spawn_clearance"] < half_diagonal:
+        raise ValueError(
+            f"config['clutter']['spawn_clearance'] = {clutter['spawn_clearance']!r} is not "
+            f"allowed: must be >= the car's half diagonal {half_diagonal:.3f} m, or the car could "
+            "start inside an obstacle"
+        )
     if abs(car["camera_offset"]) >= car["length"] / 2:
         raise ValueError(
             f"config['car']['camera_offset'] = {car['camera_offset']!r} is not allowed: the camera "
