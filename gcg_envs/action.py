@@ -62,18 +62,24 @@ class ContinuousAction(ActionType):
         try:
             a = np.asarray(action, dtype=np.float64)
         except (TypeError, ValueError) as error:
-            raise ValueError(f"action {action!r} is not a number array: expected shape "
-                             f"{self._space.shape} with values in [-1, 1] (action space "
-                             f"{self._space})") from error
+            raise ValueError(
+                f"action {action!r} is not a number array: expected shape "
+                f"{self._space.shape} with values in [-1, 1] (action space "
+                f"{self._space})"
+            ) from error
         shape = self._space.shape
         if a.shape != shape:
-            raise ValueError(f"action {action!r} has shape {a.shape}; expected shape {shape} "
-                             f"with values in [-1, 1] (action space {self._space})")
+            raise ValueError(
+                f"action {action!r} has shape {a.shape}; expected shape {shape} "
+                f"with values in [-1, 1] (action space {self._space})"
+            )
         values = a.tolist()
         # NaN fails both comparisons, +-inf the bounds.
         if not all(-1.0 <= v <= 1.0 for v in values):
-            raise ValueError(f"action {action!r} is outside the action space: every entry must "
-                             f"be a finite number in [-1, 1] (action space {self._space})")
+            raise ValueError(
+                f"action {action!r} is outside the action space: every entry must "
+                f"be a finite number in [-1, 1] (action space {self._space})"
+            )
         steering = values[0] * self.max_steering
         if self.speed_range is None:
             return self.speed, steering
@@ -87,7 +93,8 @@ class DiscreteAction(ActionType):
     def __init__(self, config: Mapping[str, Any]) -> None:
         super().__init__(config)
         steering = config["action"]["steering"]
-        self.steering = tuple(float(s) for s in (DEFAULT_STEERING if steering is None else steering))
+        fractions = DEFAULT_STEERING if steering is None else steering
+        self.steering = tuple(float(s) for s in fractions)
         self._space = spaces.Discrete(len(self.steering))
 
     def space(self) -> spaces.Discrete:
@@ -100,13 +107,18 @@ class DiscreteAction(ActionType):
         elif isinstance(action, np.integer):
             index = int(action)
         if not isinstance(index, int) or isinstance(index, bool) or not 0 <= index < self._space.n:
-            raise ValueError(f"action {action!r} is outside the action space: must be an integer "
-                             f"in [0, {self._space.n - 1}] (action space {self._space})")
+            raise ValueError(
+                f"action {action!r} is outside the action space: must be an integer "
+                f"in [0, {self._space.n - 1}] (action space {self._space})"
+            )
         return self.speed, self.steering[index] * self.max_steering
 
 
 def action_factory(config: Mapping[str, Any]) -> ActionType:
     """The action type named by ``config["action"]["type"]``."""
     kind = config["action"]["type"]
-    types: dict[str, type[ActionType]] = {"continuous": ContinuousAction, "discrete": DiscreteAction}
+    types: dict[str, type[ActionType]] = {
+        "continuous": ContinuousAction,
+        "discrete": DiscreteAction,
+    }
     return types[kind](config)

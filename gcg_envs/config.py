@@ -87,66 +87,110 @@ def _speed_range(value: Any) -> str | None:
 #: Every configuration key, nested as in the config dict. Units follow highway-env's ``# [m]``.
 SCHEMA: dict[str, Any] = {
     "observation": {
-        "type": Param("image", "", "'image' (camera-like grayscale) or 'depth' (ray distances)",
-                      _choice("image", "depth")),
-        "width": Param(64, "rays / px", "number of rays across the field of view = image width",
-                       _integer(4, 1024)),
+        "type": Param(
+            "image",
+            "",
+            "'image' (camera-like grayscale) or 'depth' (ray distances)",
+            _choice("image", "depth"),
+        ),
+        "width": Param(
+            64,
+            "rays / px",
+            "number of rays across the field of view = image width",
+            _integer(4, 1024),
+        ),
         "height": Param(36, "px", "image height (ignored by 'depth')", _integer(4, 1024)),
-        "frame_stack": Param(4, "frames", "frames stacked, oldest first, in the last axis",
-                             _integer(1, 16)),
+        "frame_stack": Param(
+            4, "frames", "frames stacked, oldest first, in the last axis", _integer(1, 16)
+        ),
         "fov": Param(120.0, "deg", "horizontal field of view of the camera", _real(1.0, 179.0)),
-        "max_range": Param(30.0, "m", "ray length; farther surfaces read as this distance",
-                           _real(0.5, 200.0)),
+        "max_range": Param(
+            30.0, "m", "ray length; farther surfaces read as this distance", _real(0.5, 200.0)
+        ),
     },
     "action": {
-        "type": Param("continuous", "", "'continuous' (Box) or 'discrete' (Discrete)",
-                      _choice("continuous", "discrete")),
-        "steering": Param(None, "fraction", "discrete only: the steering fractions of the actions "
-                          "(None: [-1, 0, 1])", _steering_list),
-        "speed_range": Param(None, "m/s", "None: fixed `speed`; [min, max]: continuous only, adds "
-                             "a normalised speed command as the second action", _speed_range),
+        "type": Param(
+            "continuous",
+            "",
+            "'continuous' (Box) or 'discrete' (Discrete)",
+            _choice("continuous", "discrete"),
+        ),
+        "steering": Param(
+            None,
+            "fraction",
+            "discrete only: the steering fractions of the actions (None: [-1, 0, 1])",
+            _steering_list,
+        ),
+        "speed_range": Param(
+            None,
+            "m/s",
+            "None: fixed `speed`; [min, max]: continuous only, adds "
+            "a normalised speed command as the second action",
+            _speed_range,
+        ),
     },
-    "mode": Param("reset", "", "'reset': a collision ends the episode; 'lifelong': the car backs "
-                  "up and goes on", _choice("reset", "lifelong")),
-    "max_episode_steps": Param(1000, "steps", "episode truncated after this many steps",
-                               _integer(1, 10_000_000)),
+    "mode": Param(
+        "reset",
+        "",
+        "'reset': a collision ends the episode; 'lifelong': the car backs up and goes on",
+        _choice("reset", "lifelong"),
+    ),
+    "max_episode_steps": Param(
+        1000, "steps", "episode truncated after this many steps", _integer(1, 10_000_000)
+    ),
     "dt": Param(0.25, "s", "simulated time per env step", _real(0.01, 2.0)),
-    "max_substep_distance": Param(0.25, "m", "longest move of the car per physics sub-step "
-                                  "(sets the number of sub-steps; keeps walls tunnel-proof)",
-                                  _real(0.01, 0.5)),
-    "speed": Param(2.0, "m/s", "forward speed when `speed_range` is None", _real(0.0, 10.0,
-                                                                                  low_open=True)),
+    "max_substep_distance": Param(
+        0.25,
+        "m",
+        "longest move of the car per physics sub-step "
+        "(sets the number of sub-steps; keeps walls tunnel-proof)",
+        _real(0.01, 0.5),
+    ),
+    "speed": Param(
+        2.0, "m/s", "forward speed when `speed_range` is None", _real(0.0, 10.0, low_open=True)
+    ),
     "max_steering": Param(30.0, "deg", "steering angle at action +-1", _real(1.0, 60.0)),
     "car": {
         "length": Param(2.0, "m", "car body length", _real(0.5, 4.0)),
         "width": Param(1.2, "m", "car body width", _real(0.3, 2.5)),
         "wheelbase": Param(1.4, "m", "axle distance of the kinematic bicycle", _real(0.3, 4.0)),
-        "camera_offset": Param(0.5, "m", "camera position ahead of the car centre",
-                               _real(-2.0, 2.0)),
+        "camera_offset": Param(
+            0.5, "m", "camera position ahead of the car centre", _real(-2.0, 2.0)
+        ),
     },
     "clutter": {
-        "count": Param(21, "obstacles", "obstacles placed at every reset (0: empty hallway)",
-                       _integer(0, 200)),
+        "count": Param(
+            21, "obstacles", "obstacles placed at every reset (0: empty hallway)", _integer(0, 200)
+        ),
         "min_size": Param(0.3, "m", "smallest obstacle diameter / box side", _real(0.05, 2.0)),
         "max_size": Param(1.0, "m", "largest obstacle diameter / box side", _real(0.05, 2.0)),
-        "box_fraction": Param(0.5, "", "probability that an obstacle is a box, else a circle",
-                              _real(0.0, 1.0)),
-        "spawn_clearance": Param(4.0, "m", "no obstacle within this distance of the spawn point",
-                                 _real(0.0, 20.0)),
-        "gap_margin": Param(0.5, "m", "the free passage is at least car width + this everywhere",
-                            _real(0.0, 2.0)),
+        "box_fraction": Param(
+            0.5, "", "probability that an obstacle is a box, else a circle", _real(0.0, 1.0)
+        ),
+        "spawn_clearance": Param(
+            4.0, "m", "no obstacle within this distance of the spawn point", _real(0.0, 20.0)
+        ),
+        "gap_margin": Param(
+            0.5, "m", "the free passage is at least car width + this everywhere", _real(0.0, 2.0)
+        ),
     },
     "reward": {
         "distance_weight": Param(1.0, "1/m", "reward per metre driven forward", _real(-1e6, 1e6)),
-        "collision_penalty": Param(0.0, "", "subtracted from the reward on a collision step",
-                                   _real(-1e6, 1e6)),
+        "collision_penalty": Param(
+            0.0, "", "subtracted from the reward on a collision step", _real(-1e6, 1e6)
+        ),
     },
     "backup": {
-        "speed": Param(1.0, "m/s", "lifelong mode: reverse speed after a collision",
-                       _real(0.0, 10.0)),
+        "speed": Param(
+            1.0, "m/s", "lifelong mode: reverse speed after a collision", _real(0.0, 10.0)
+        ),
         "duration": Param(3.0, "s", "lifelong mode: how long the car reverses", _real(0.0, 30.0)),
-        "steering": Param(0.3, "fraction", "lifelong mode: random steering drawn uniformly in "
-                          "+- this fraction of full steering", _real(0.0, 1.0)),
+        "steering": Param(
+            0.3,
+            "fraction",
+            "lifelong mode: random steering drawn uniformly in +- this fraction of full steering",
+            _real(0.0, 1.0),
+        ),
     },
 }
 
@@ -164,7 +208,9 @@ def default_config() -> dict[str, Any]:
 
 
 def merge_config(
-    base: Mapping[str, Any], overrides: Mapping[str, Any] | None, _schema: Mapping[str, Any] = SCHEMA,
+    base: Mapping[str, Any],
+    overrides: Mapping[str, Any] | None,
+    _schema: Mapping[str, Any] = SCHEMA,
     _path: str = "config",
 ) -> dict[str, Any]:
     """Merge ``overrides`` into a copy of ``base``, recursing into nested dicts.
@@ -179,9 +225,7 @@ def merge_config(
         raise ValueError(f"{_path} must be a dict, got {overrides!r}")
     for key, value in overrides.items():
         if key not in _schema:
-            raise ValueError(
-                f"unknown key {_path}[{key!r}]; allowed keys: {sorted(_schema)}"
-            )
+            raise ValueError(f"unknown key {_path}[{key!r}]; allowed keys: {sorted(_schema)}")
         spec = _schema[key]
         if isinstance(spec, Mapping):
             merged[key] = merge_config(merged[key], value, spec, f"{_path}[{key!r}]")
@@ -250,8 +294,9 @@ def validate_config(config: Mapping[str, Any]) -> None:
         )
 
 
-def build_config(overrides: Mapping[str, Any] | None = None,
-                 base: Mapping[str, Any] | None = None) -> dict[str, Any]:
+def build_config(
+    overrides: Mapping[str, Any] | None = None, base: Mapping[str, Any] | None = None
+) -> dict[str, Any]:
     """Merge ``overrides`` into ``base`` (default: :func:`default_config`) and validate."""
     config = merge_config(default_config() if base is None else base, overrides)
     validate_config(config)

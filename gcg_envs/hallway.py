@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 from abc import abstractmethod
 from collections.abc import Mapping
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
@@ -36,14 +36,17 @@ class HallwayBase(gym.Env[np.ndarray, Any]):
     :param render_mode: ``None``, ``"rgb_array"`` (top-down picture) or ``"human"`` (window).
     """
 
-    metadata: dict[str, Any] = {"render_modes": ["human", "rgb_array"], "render_fps": 4}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["human", "rgb_array"], "render_fps": 4}
 
-    def __init__(self, config: Mapping[str, Any] | None = None,
-                 render_mode: str | None = None) -> None:
+    def __init__(
+        self, config: Mapping[str, Any] | None = None, render_mode: str | None = None
+    ) -> None:
         super().__init__()
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode {render_mode!r} is not supported: must be None or one "
-                             f"of {self.metadata['render_modes']}")
+            raise ValueError(
+                f"render_mode {render_mode!r} is not supported: must be None or one "
+                f"of {self.metadata['render_modes']}"
+            )
         self.render_mode = render_mode
         self.config = build_config(config, self.default_config())
         self.action_type: ActionType = action_factory(self.config)
@@ -65,8 +68,9 @@ class HallwayBase(gym.Env[np.ndarray, Any]):
         """Create the physics world for ``layout`` with the car at ``layout.spawn``."""
 
     @abstractmethod
-    def _drive(self, speed: float, steering: float, duration: float,
-               stop_on_contact: bool) -> DriveResult:
+    def _drive(
+        self, speed: float, steering: float, duration: float, stop_on_contact: bool
+    ) -> DriveResult:
         """Advance the physics with constant controls and stop the car (see ``CarWorld.drive``)."""
 
     @abstractmethod
@@ -82,8 +86,9 @@ class HallwayBase(gym.Env[np.ndarray, Any]):
         return None
 
     # ---- gymnasium API --------------------------------------------------------------------
-    def reset(self, *, seed: int | None = None,
-              options: dict[str, Any] | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
         clutter = self.config["clutter"]
         self.layout = generate_layout(
@@ -172,9 +177,11 @@ class HallwayBase(gym.Env[np.ndarray, Any]):
     def render(self) -> np.ndarray | None:
         """Top-down view: an (H, W, 3) uint8 array for ``rgb_array``, a window for ``human``."""
         if self.render_mode is None:
+            name = self.spec.id if self.spec is not None else type(self).__name__
             gym.logger.warn(
-                "You are calling render method without specifying any render mode. "
-                f'You can specify the render_mode at initialization, e.g. gym.make("{self.spec.id if self.spec else type(self).__name__}", render_mode="rgb_array")'
+                "You are calling render method without specifying any render mode. You can "
+                f'specify the render_mode at initialization, e.g. gym.make("{name}", '
+                'render_mode="rgb_array")'
             )
             return None
         if self.layout is None:
@@ -184,8 +191,9 @@ class HallwayBase(gym.Env[np.ndarray, Any]):
         if self._renderer is None:
             self._renderer = TopDownRenderer(self.render_mode, fps=self.metadata["render_fps"])
         car = self.config["car"]
-        return self._renderer.draw(self.layout, self._car_pose(), car["length"], car["width"],
-                                   self._rays())
+        return self._renderer.draw(
+            self.layout, self._car_pose(), car["length"], car["width"], self._rays()
+        )
 
     def close(self) -> None:
         if self._renderer is not None:

@@ -79,14 +79,16 @@ class HallwayEnv(HallwayBase):
     * v0: initial version.
     """
 
-    def __init__(self, config: dict[str, Any] | None = None,
-                 render_mode: str | None = None) -> None:
+    def __init__(
+        self, config: dict[str, Any] | None = None, render_mode: str | None = None
+    ) -> None:
         super().__init__(config, render_mode)
         obs, car = self.config["observation"], self.config["car"]
         self._angles = ray_angles(obs["width"], obs["fov"])  # [rad] relative to the heading
         self._camera = CameraRenderer(obs["height"], self._angles, obs["fov"], obs["max_range"])
-        self._world = CarWorld(car["length"], car["width"], car["wheelbase"],
-                               self.config["max_substep_distance"])
+        self._world = CarWorld(
+            car["length"], car["width"], car["wheelbase"], self.config["max_substep_distance"]
+        )
         self._caster: RayCaster | None = None
         self._scan: tuple[tuple[float, float], float, np.ndarray] | None = None
 
@@ -97,8 +99,9 @@ class HallwayEnv(HallwayBase):
         else:
             self._caster.set_layout(layout)
 
-    def _drive(self, speed: float, steering: float, duration: float,
-               stop_on_contact: bool) -> DriveResult:
+    def _drive(
+        self, speed: float, steering: float, duration: float, stop_on_contact: bool
+    ) -> DriveResult:
         return self._world.drive(speed, steering, duration, stop_on_contact)
 
     def _car_pose(self) -> tuple[float, float, float]:

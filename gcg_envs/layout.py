@@ -135,7 +135,10 @@ def _find(parent: np.ndarray, node: int) -> int:  # pragma: no cover - compiled
 
 @numba.njit(cache=True, nogil=True)
 def _place(
-    unit: np.ndarray, radius: np.ndarray, spawn: np.ndarray, min_gap: float,
+    unit: np.ndarray,
+    radius: np.ndarray,
+    spawn: np.ndarray,
+    min_gap: float,
     spawn_clearance: float,
 ) -> np.ndarray:  # pragma: no cover - compiled
     """Centres (n, 2) for obstacles of bounding radius ``radius`` (n,), NaN where none was found.
@@ -159,8 +162,11 @@ def _place(
             y = (2.0 * unit[k, 1] - 1.0) * OUTER_HALF
             k += 1
             to_inner, to_outer = _to_inner(x, y), _to_outer(x, y)
-            if (to_inner < r or to_outer < r
-                    or math.hypot(x - spawn[0], y - spawn[1]) < spawn_clearance + r):
+            if (
+                to_inner < r
+                or to_outer < r
+                or math.hypot(x - spawn[0], y - spawn[1]) < spawn_clearance + r
+            ):
                 continue
             n_links = 0
             overlap = False
@@ -197,8 +203,14 @@ def _place(
 
 @numba.njit(cache=True, nogil=True)
 def _obstacles(
-    u: np.ndarray, is_box: np.ndarray, unit: np.ndarray, spawn: np.ndarray, min_size: float,
-    max_size: float, min_gap: float, spawn_clearance: float,
+    u: np.ndarray,
+    is_box: np.ndarray,
+    unit: np.ndarray,
+    spawn: np.ndarray,
+    min_size: float,
+    max_size: float,
+    min_gap: float,
+    spawn_clearance: float,
 ) -> tuple[np.ndarray, np.ndarray, bool]:  # pragma: no cover - compiled
     """Boxes (k, 5), circles (m, 3) and whether all were placed.
 
@@ -262,9 +274,16 @@ def generate_layout(
     boxes = circles = np.zeros((0, 5))
     for batch in range(max_batches):
         unit = rng.random(((16 << batch) * count + 64, 2))
-        boxes, circles, placed = _obstacles(u[2:], is_box, unit, spawn, float(min_size),
-                                            float(max_size), float(min_gap),
-                                            float(spawn_clearance))
+        boxes, circles, placed = _obstacles(
+            u[2:],
+            is_box,
+            unit,
+            spawn,
+            float(min_size),
+            float(max_size),
+            float(min_gap),
+            float(spawn_clearance),
+        )
         if placed:
             break
     else:

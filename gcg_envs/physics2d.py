@@ -19,6 +19,12 @@ from gcg_envs.layout import Layout
 
 __all__ = ["CAR", "OBSTACLE", "WALL", "CarWorld"]
 
+# Body property accessors, bound once: calling them directly skips pymunk's per-attribute
+# ``__setattr__`` hook, which costs more than the physics of a sub-step here.
+_get_angle = pymunk.Body.angle.fget
+_set_velocity = pymunk.Body.velocity.fset
+_set_angular_velocity = pymunk.Body.angular_velocity.fset
+
 # pymunk collision types
 CAR, WALL, OBSTACLE = 1, 2, 3
 _CAR_CATEGORY = 0b10  # shape-filter category of the car, so ray queries can exclude it
@@ -40,8 +46,9 @@ class CarWorld:
     #: Filter that lets a query see everything but the car.
     query_filter = pymunk.ShapeFilter(mask=pymunk.ShapeFilter.ALL_MASKS() ^ _CAR_CATEGORY)
 
-    def __init__(self, length: float, width: float, wheelbase: float,
-                 max_substep_distance: float) -> None:
+    def __init__(
+        self, length: float, width: float, wheelbase: float, max_substep_distance: float
+    ) -> None:
         self.wheelbase = wheelbase
         self.max_substep_distance = max_substep_distance
         self.space = space = pymunk.Space()
@@ -74,8 +81,9 @@ class CarWorld:
     def set_layout(self, layout: Layout) -> None:
         """Use ``layout``'s walls and obstacles and put the car, at rest, on ``layout.spawn``."""
         static = self.space.static_body
-        if self._wall_data is not layout.walls and not np.array_equal(self._wall_data,
-                                                                        layout.walls):
+        if self._wall_data is not layout.walls and not np.array_equal(
+            self._wall_data, layout.walls
+        ):
             if self._walls:
                 self.space.remove(*self._walls)
             self._walls = []
@@ -132,16 +140,16 @@ class CarWorld:
         self._contact = False
         collided, collision_speed, time = False, 0.0, duration
         for i in range(n):
-            angle = body.angle
-            body.velocity = (speed * math.cos(angle), speed * math.sin(angle))
-            body.angular_velocity = omega
+            angle = _get_angle(body)
+            _set_velocity(body, (speed * math.cos(angle), speed * math.sin(angle)))
+            _set_angular_velocity(body, omega)
             step(dt)
             if self._contact and not collided:
                 collided, collision_speed = True, abs(speed)
                 if stop_on_contact:
                     time = (i + 1) * dt
                     break
-        body.velocity = (0.0, 0.0)
-        body.angular_velocity = 0.0
+        _set_velocity(body, (0.0, 0.0))
+        _set_angular_velocity(body, 0.0)
         self._read_pose()
         return DriveResult(time=time, collided=collided, collision_speed=collision_speed)

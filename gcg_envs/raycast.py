@@ -30,8 +30,9 @@ def ray_angles(width: int, fov_deg: float) -> np.ndarray:
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _segment_hit(ax: float, ay: float, a_cross_e: float, ex: float, ey: float, dx: float,
-                 dy: float, best: float) -> float:  # pragma: no cover - compiled
+def _segment_hit(
+    ax: float, ay: float, a_cross_e: float, ex: float, ey: float, dx: float, dy: float, best: float
+) -> float:  # pragma: no cover - compiled
     """Ray O + t D against segment P + u E, u in [0, 1], with A = P - O; returns min(t, best).
 
     t = (A x E) / (D x E) and u = (A x D) / (D x E); the sign tests avoid dividing for misses.
@@ -51,8 +52,14 @@ def _segment_hit(ax: float, ay: float, a_cross_e: float, ex: float, ey: float, d
 
 @numba.njit(cache=True, nogil=True)
 def _cast(
-    origin: np.ndarray, directions: np.ndarray, walls: np.ndarray, box_corners: np.ndarray,
-    boxes: np.ndarray, circles: np.ndarray, distance: np.ndarray, hit_obstacle: np.ndarray,
+    origin: np.ndarray,
+    directions: np.ndarray,
+    walls: np.ndarray,
+    box_corners: np.ndarray,
+    boxes: np.ndarray,
+    circles: np.ndarray,
+    distance: np.ndarray,
+    hit_obstacle: np.ndarray,
 ) -> None:  # pragma: no cover - compiled
     """Fill ``distance`` (W,) and ``hit_obstacle`` (W,) for rays from ``origin`` (4,) = (x, y,
     heading, max_range).
@@ -95,8 +102,9 @@ def _cast(
         dy = sh * directions[i, 0] + ch * directions[i, 1]
         wall = max_range
         for j in range(n_walls):
-            wall = _segment_hit(wall_a[j, 0], wall_a[j, 1], wall_a[j, 2], walls[j, 2],
-                                walls[j, 3], dx, dy, wall)
+            wall = _segment_hit(
+                wall_a[j, 0], wall_a[j, 1], wall_a[j, 2], walls[j, 2], walls[j, 3], dx, dy, wall
+            )
         obstacle = 0.0 if inside_circle else wall
         for k in range(n_boxes):
             b = dx * box_q[k, 0] + dy * box_q[k, 1]
@@ -104,8 +112,16 @@ def _cast(
             if c > 0.0 and (b <= 0.0 or b * b < c):  # misses the bounding circle
                 continue
             for m in range(4):
-                obstacle = _segment_hit(edge[k, m, 0], edge[k, m, 1], edge[k, m, 2],
-                                        edge[k, m, 3], edge[k, m, 4], dx, dy, obstacle)
+                obstacle = _segment_hit(
+                    edge[k, m, 0],
+                    edge[k, m, 1],
+                    edge[k, m, 2],
+                    edge[k, m, 3],
+                    edge[k, m, 4],
+                    dx,
+                    dy,
+                    obstacle,
+                )
         # Circle |O + t D - C| = r:  t = b - sqrt(b^2 - c),  b = D . (C - O),  c = |C - O|^2 - r^2.
         for k in range(n_circles):
             b = dx * circle_q[k, 0] + dy * circle_q[k, 1]
@@ -122,7 +138,10 @@ def _cast(
 
 @numba.njit(cache=True, nogil=True)
 def _render(
-    distance: np.ndarray, hit_obstacle: np.ndarray, cos_angle: np.ndarray, params: np.ndarray,
+    distance: np.ndarray,
+    hit_obstacle: np.ndarray,
+    cos_angle: np.ndarray,
+    params: np.ndarray,
     image: np.ndarray,
 ) -> None:  # pragma: no cover - compiled
     """Draw ``image`` (H, W) from a scan; ``params`` = (focal [px], half height [m], max range
@@ -167,7 +186,8 @@ class RayCaster:
             self._wall_source = walls
             self._walls = np.ascontiguousarray(  # (n, 4): P, E
                 np.concatenate([walls[:, :2], walls[:, 2:] - walls[:, :2]], axis=1),
-                dtype=np.float64)
+                dtype=np.float64,
+            )
         self._box_corners = np.ascontiguousarray(layout.box_corners, dtype=np.float64)
         self._boxes = np.ascontiguousarray(layout.boxes, dtype=np.float64)
         self._circles = np.ascontiguousarray(layout.circles, dtype=np.float64)
@@ -189,8 +209,16 @@ class RayCaster:
         distance = np.empty(n)
         hit_obstacle = np.empty(n, dtype=np.bool_)
         pose = np.array([origin[0], origin[1], heading, self.max_range], dtype=np.float64)
-        _cast(pose, self._local, self._walls, self._box_corners, self._boxes, self._circles,
-              distance, hit_obstacle)
+        _cast(
+            pose,
+            self._local,
+            self._walls,
+            self._box_corners,
+            self._boxes,
+            self._circles,
+            distance,
+            hit_obstacle,
+        )
         return distance, hit_obstacle
 
 
@@ -221,8 +249,18 @@ class CameraRenderer:
         self.max_range = float(max_range)
         self._cos = np.ascontiguousarray(np.cos(angles), dtype=np.float64)
         self.focal = (self.width / 2) / math.tan(math.radians(fov_deg) / 2)  # [px]
-        self._params = np.array([self.focal, self.wall_half_height, self.max_range, self.FADE,
-                                 self.WALL, self.OBSTACLE, self.CEILING, self.FLOOR])
+        self._params = np.array(
+            [
+                self.focal,
+                self.wall_half_height,
+                self.max_range,
+                self.FADE,
+                self.WALL,
+                self.OBSTACLE,
+                self.CEILING,
+                self.FLOOR,
+            ]
+        )
 
     def render(self, distance: np.ndarray, hit_obstacle: np.ndarray) -> np.ndarray:
         """Image (height, width) uint8 from distances (width,) [m] and obstacle flags (width,)."""

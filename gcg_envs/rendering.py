@@ -14,7 +14,7 @@ import numpy as np
 from gcg_envs.layout import OUTER_HALF, Layout
 
 os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
-import pygame  # noqa: E402
+import pygame
 
 __all__ = ["TopDownRenderer"]
 
@@ -44,8 +44,14 @@ class TopDownRenderer:
     def _px(self, x: float, y: float) -> tuple[float, float]:
         return (self.size / 2 + x * self.scale, self.size / 2 - y * self.scale)
 
-    def draw(self, layout: Layout, pose: tuple[float, float, float], length: float, width: float,
-             rays: np.ndarray | None = None) -> np.ndarray | None:
+    def draw(
+        self,
+        layout: Layout,
+        pose: tuple[float, float, float],
+        length: float,
+        width: float,
+        rays: np.ndarray | None = None,
+    ) -> np.ndarray | None:
         """Draw one frame; return (size, size, 3) uint8 in ``rgb_array`` mode, else None.
 
         :param pose: car centre x, y [m] and heading [rad].
@@ -69,9 +75,15 @@ class TopDownRenderer:
             for x0, y0, x1, y1 in rays:
                 pygame.draw.line(s, RAY, self._px(x0, y0), self._px(x1, y1), 1)
         c, si = math.cos(heading), math.sin(heading)
-        corners = [(x + c * dx - si * dy, y + si * dx + c * dy)
-                   for dx, dy in ((-length / 2, -width / 2), (length / 2, -width / 2),
-                                  (length / 2, width / 2), (-length / 2, width / 2))]
+        corners = [
+            (x + c * dx - si * dy, y + si * dx + c * dy)
+            for dx, dy in (
+                (-length / 2, -width / 2),
+                (length / 2, -width / 2),
+                (length / 2, width / 2),
+                (-length / 2, width / 2),
+            )
+        ]
         pygame.draw.polygon(s, CAR, [self._px(*p) for p in corners])
         nose = (x + c * length / 2, y + si * length / 2)
         pygame.draw.line(s, WALL, self._px(x, y), self._px(*nose), 2)

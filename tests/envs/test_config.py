@@ -23,7 +23,11 @@ def test_defaults_match_the_paper_setup():
     assert config["max_steering"] == 30.0
     assert config["dt"] == 0.25
     assert config["observation"] == {
-        "type": "image", "width": 64, "height": 36, "frame_stack": 4, "fov": 120.0,
+        "type": "image",
+        "width": 64,
+        "height": 36,
+        "frame_stack": 4,
+        "fov": 120.0,
         "max_range": 30.0,
     }
     assert config["clutter"]["count"] == 21

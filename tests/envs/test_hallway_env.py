@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from gymnasium.error import ResetNeeded
 
-import gcg_envs  # noqa: F401
+import gcg_envs
 from gcg_envs.hallway import INFO_KEYS
 from gcg_envs.layout import INNER_HALF, OUTER_HALF, centreline_pose
 
@@ -68,7 +68,7 @@ def test_step_info_reward_and_distance():
     env = make("GCGHallwayEmpty-v0")
     _, info = env.reset(seed=0)
     start = np.array(info["position"])
-    obs, reward, terminated, truncated, info = env.step(np.array([0.0], np.float32))
+    _obs, reward, terminated, truncated, info = env.step(np.array([0.0], np.float32))
     assert set(info) == set(INFO_KEYS)
     assert reward == pytest.approx(0.5)  # 2 m/s * 0.25 s
     assert info["speed"] == 2.0 and info["distance"] == pytest.approx(0.5)
@@ -103,8 +103,9 @@ def test_laps_count_a_full_loop_in_the_empty_hallway():
 def test_collision_terminates_with_speed_and_penalty():
     env = make(reward={"collision_penalty": 10.0})
     env.reset(seed=0)
-    step, obs, reward, terminated, truncated, info = drive_until_collision(
-        env, np.array([1.0], np.float32))  # full left turn hits the inner block or clutter
+    _step, _obs, reward, terminated, truncated, info = drive_until_collision(
+        env, np.array([1.0], np.float32)
+    )  # full left turn hits the inner block or clutter
     assert terminated and not truncated
     assert info["collision_speed"] == 2.0
     assert reward < 0.5 - 10.0 + 1e-9  # metres this step minus the penalty
@@ -160,8 +161,17 @@ def test_speed_action_sets_the_speed():
 
 @pytest.mark.parametrize(
     "action",
-    [np.array([np.nan], np.float32), np.array([1.5], np.float32), np.array([-1.01]),
-     np.array([0.0, 0.0]), np.array([[0.0]]), 0.5, "left", None, np.array([np.inf])],
+    [
+        np.array([np.nan], np.float32),
+        np.array([1.5], np.float32),
+        np.array([-1.01]),
+        np.array([0.0, 0.0]),
+        np.array([[0.0]]),
+        0.5,
+        "left",
+        None,
+        np.array([np.inf]),
+    ],
 )
 def test_bad_continuous_actions_raise_value_error(action):
     env = make()

@@ -66,7 +66,8 @@ def _blocked_map(layout, threshold: float, resolution: float) -> tuple[np.ndarra
         c, s = math.cos(angle), math.sin(angle)
         px, py = x[w] - cx, y[w] - cy
         dx, dy = np.abs(c * px + s * py) - hx, np.abs(-s * px + c * py) - hy
-        distance = np.hypot(np.maximum(dx, 0), np.maximum(dy, 0)) + np.minimum(np.maximum(dx, dy), 0)
+        inside = np.minimum(np.maximum(dx, dy), 0)
+        distance = np.hypot(np.maximum(dx, 0), np.maximum(dy, 0)) + inside
         blocked[w] |= distance < threshold
     return blocked, axis
 
@@ -108,8 +109,13 @@ def test_clutter_never_closes_the_corridor():
 def test_dense_clutter_still_leaves_the_gap():
     """Many large obstacles stress the chain rule: still a free loop for every seed."""
     for seed in range(30):
-        layout = generate_layout(np.random.default_rng(seed), count=100, min_size=0.6,
-                                 max_size=1.2, min_gap=CAR_WIDTH + MARGIN)
+        layout = generate_layout(
+            np.random.default_rng(seed),
+            count=100,
+            min_size=0.6,
+            max_size=1.2,
+            min_gap=CAR_WIDTH + MARGIN,
+        )
         assert _loop_is_open(layout, CAR_WIDTH + MARGIN), seed
 
 
@@ -163,11 +169,13 @@ def test_empty_layout_and_determinism():
 
 def test_box_corners_are_rotated_rectangles():
     corners = box_corners(np.array([[1.0, 2.0, 0.5, 0.2, math.pi / 2]]))[0]
-    np.testing.assert_allclose(corners, [[1.2, 1.5], [1.2, 2.5], [0.8, 2.5], [0.8, 1.5]],
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        corners, [[1.2, 1.5], [1.2, 2.5], [0.8, 2.5], [0.8, 1.5]], atol=1e-12
+    )
 
 
 def test_impossible_clutter_raises_a_clear_error():
     with pytest.raises(RuntimeError, match="could not place 200 obstacles"):
-        generate_layout(np.random.default_rng(0), count=200, min_size=1.9, max_size=2.0,
-                        min_gap=3.0)
+        generate_layout(
+            np.random.default_rng(0), count=200, min_size=1.9, max_size=2.0, min_gap=3.0
+        )

@@ -1,0 +1,1 @@
+"""Benchmarks of gcg-nav: env throughput now; planner latency and algorithm comparisons later."""
