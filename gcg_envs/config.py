@@ -101,7 +101,10 @@ SCHEMA: dict[str, Any] = {
         ),
         "height": Param(36, "px", "image height (ignored by 'depth')", _integer(4, 1024)),
         "frame_stack": Param(
-            4, "frames", "frames stacked, oldest first, in the last axis", _integer(1, 16)
+            4,
+            "frames",
+            "frames stacked oldest first (image: channel axis; depth: concatenated)",
+            _integer(1, 16),
         ),
         "fov": Param(120.0, "deg", "horizontal field of view of the camera", _real(1.0, 179.0)),
         "max_range": Param(
@@ -165,7 +168,10 @@ SCHEMA: dict[str, Any] = {
         "min_size": Param(0.3, "m", "smallest obstacle diameter / box side", _real(0.05, 2.0)),
         "max_size": Param(1.0, "m", "largest obstacle diameter / box side", _real(0.05, 2.0)),
         "box_fraction": Param(
-            0.5, "", "probability that an obstacle is a box, else a circle", _real(0.0, 1.0)
+            0.5,
+            "",
+            "fraction of the obstacles that are boxes (rounded half up), the rest circles",
+            _real(0.0, 1.0),
         ),
         "spawn_clearance": Param(
             4.0, "m", "no obstacle within this distance of the spawn point", _real(0.0, 20.0)

@@ -1,0 +1,104 @@
+"""Regenerate the env card's config table and pictures.
+
+Writes ``docs/img/hallway_topdown.png`` (top-down render), ``docs/img/hallway_camera.png`` (the
+four stacked camera frames of the same moment, enlarged) and the table of every config key
+between the ``config-table`` markers of ``docs/envs/hallway.md``.
+
+Usage::
+
+    python scripts/make_env_docs.py          # write
+    python scripts/make_env_docs.py --check  # exit 1 if the table in the card is out of date
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from collections.abc import Iterator, Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+CARD = ROOT / "docs" / "envs" / "hallway.md"
+START, END = "<!-- config-table:start -->", "<!-- config-table:end -->"
+
+
+def _rows(schema: Mapping[str, Any], path: str = "") -> Iterator[str]:
+    from gcg_envs.config import Param
+
+    for key, spec in schema.items():
+        name = f"{path}.{key}" if path else key
+        if isinstance(spec, Param):
+            unit = spec.unit or "-"
+            yield f"| `{name}` | `{spec.default!r}` | {unit} | {spec.doc} |"
+        else:
+            yield from _rows(spec, name)
+
+
+def config_table() -> str:
+    """Markdown table of every key of :data:`gcg_envs.config.SCHEMA`."""
+    from gcg_envs.config import SCHEMA
+
+    header = ["| key | default | unit | meaning |", "|---|---|---|---|"]
+    return "\n".join([*header, *_rows(SCHEMA)])
+
+
+def card_with_table(text: str) -> str:
+    """The card text with the table between the markers replaced by the current one."""
+    before, rest = text.split(START, 1)
+    _, after = rest.split(END, 1)
+    return f"{before}{START}\n{config_table()}\n{END}{after}"
+
+
+def write_pictures(seed: int = 3, steps: int = 12) -> None:
+    """Top-down view and camera frames of GCGHallway-v0 after a few straight steps."""
+    import gymnasium as gym
+    import pygame
+
+    import gcg_envs  # noqa: F401
+
+    env = gym.make("GCGHallway-v0", render_mode="rgb_array")
+    obs, _ = env.reset(seed=seed)
+    for _ in range(steps):
+        obs, _, terminated, truncated, _ = env.step(np.zeros(1, np.float32))
+        if terminated or truncated:
+            raise RuntimeError(f"seed {seed} collides within {steps} straight steps")
+    top = env.render()
+    env.close()
+    out = ROOT / "docs" / "img"
+    out.mkdir(parents=True, exist_ok=True)
+    # Frames side by side, oldest first, 4x enlarged, separated by a 4 px white gap.
+    frames = [np.kron(obs[..., k], np.ones((4, 4), np.uint8)) for k in range(obs.shape[-1])]
+    gap = np.full((frames[0].shape[0], 4), 255, np.uint8)
+    strip = np.concatenate([x for f in frames for x in (f, gap)][:-1], axis=1)
+    for name, image in (("hallway_topdown.png", top), ("hallway_camera.png", strip)):
+        rgb = image if image.ndim == 3 else np.repeat(image[..., None], 3, axis=2)
+        surface = pygame.surfarray.make_surface(np.ascontiguousarray(rgb.transpose(1, 0, 2)))
+        pygame.image.save(surface, str(out / name))
+        print(f"wrote {out / name}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--check", action="store_true", help="only check the config table")
+    args = parser.parse_args(argv)
+    sys.path.insert(0, str(ROOT))
+    text = CARD.read_text()
+    updated = card_with_table(text)
+    if args.check:
+        if updated != text:
+            print(f"{CARD} is out of date: run python scripts/make_env_docs.py", file=sys.stderr)
+            return 1
+        return 0
+    os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+    CARD.write_text(updated)
+    print(f"wrote the config table of {CARD}")
+    write_pictures()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,52 @@
+"""The docs stay in sync with the code, and the README's demo runs."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_env_card_config_table_is_up_to_date():
+    result = subprocess.run(
+        [sys.executable, str(ROOT / "scripts" / "make_env_docs.py"), "--check"],
+        capture_output=True,
+        text=True,
+    )
+    assert result.returncode == 0, result.stderr
+
+
+def test_env_card_pictures_exist():
+    for name in ("hallway_topdown.png", "hallway_camera.png"):
+        assert (ROOT / "docs" / "img" / name).stat().st_size > 1000
+
+
+def test_readme_lists_every_env_id():
+    import gcg_envs
+
+    readme = (ROOT / "README.md").read_text()
+    for env_id in gcg_envs.ENV_IDS:
+        assert f"`{env_id}`" in readme
+
+
+def test_demo_runs_and_saves_a_picture(tmp_path):
+    result = subprocess.run(
+        [
+            sys.executable,
+            str(ROOT / "examples" / "demo.py"),
+            "--episodes",
+            "1",
+            "--out",
+            str(tmp_path),
+        ],
+        capture_output=True,
+        text=True,
+        timeout=300,
+        env={**os.environ, "SDL_VIDEODRIVER": "dummy"},
+    )
+    assert result.returncode == 0, result.stderr
+    assert "mean distance before collision" in result.stdout
+    assert (tmp_path / "hallway.png").stat().st_size > 1000
