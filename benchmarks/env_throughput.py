@@ -137,6 +137,37 @@ def run(
     ]
 
 
+def ray_rates(seconds: float = 1.0) -> tuple[float, float]:
+    """Rays/s of the batched caster vs one pymunk ``segment_query_first`` per ray from Python.
+
+    Both cast the default 64-ray fan of GCGHallway-v0 from the car's camera at reset, on the
+    same layout.
+    """
+    env = _make(REFERENCE)
+    env.reset(seed=0)
+    hallway = env.unwrapped
+    origin, heading = hallway.camera_pose()
+    caster, world = hallway._caster, hallway._world
+    ends = [tuple(origin + d * caster.max_range) for d in caster.directions(heading)]
+
+    def batched() -> None:
+        caster.cast(origin, heading)
+
+    def per_ray() -> None:
+        for end in ends:
+            world.space.segment_query_first(origin, end, 0.0, world.query_filter)
+
+    rates = []
+    for cast in (batched, per_ray):
+        calls, start = 0, time.perf_counter()
+        while time.perf_counter() - start < seconds:
+            cast()
+            calls += 1
+        rates.append(calls * len(ends) / (time.perf_counter() - start))
+    env.close()
+    return rates[0], rates[1]
+
+
 def machine() -> str:
     """One line about this machine, for the docs."""
     cpu = platform.processor() or platform.machine()
@@ -185,17 +216,23 @@ def main(argv: list[str] | None = None) -> list[Result]:
 
     env_ids = list(gcg_envs.ENV_IDS) + ([] if args.no_peers else available_peers())
     results = run(env_ids, args.steps, args.peer_steps, args.repeats, memory=not args.no_memory)
+    batched, per_ray = ray_rates()
     stamp = dt.date.today().isoformat()
     print(f"# env throughput, {stamp}, {machine()}")
     print(f"# command: python -m benchmarks.env_throughput {' '.join(argv or sys.argv[1:])}")
     print(table(results))
+    print(
+        f"\nray casting, 64-ray fan: batched {batched:,.0f} rays/s, one pymunk query per ray "
+        f"from Python {per_ray:,.0f} rays/s ({batched / per_ray:.0f}x)"
+    )
     if args.json:
-        args.json.write_text(
-            json.dumps(
-                {"date": stamp, "machine": machine(), "results": [asdict(r) for r in results]},
-                indent=2,
-            )
-        )
+        payload = {
+            "date": stamp,
+            "machine": machine(),
+            "results": [asdict(r) for r in results],
+            "rays_per_s": {"batched": batched, "pymunk_per_ray": per_ray},
+        }
+        args.json.write_text(json.dumps(payload, indent=2))
     return results
 
 
