@@ -1,0 +1,328 @@
+"""Sequence replay buffer for GCG: H-step windows with post-collision labels and masks.
+
+Each stored transition keeps the action, the reward, the collision label read from
+``info[collision_key]`` and how the episode went on (terminated, truncated). A sample is a window
+that starts at a stored observation ``o_t`` and holds the next ``horizon`` actions and labels:
+
+* Labels are 1 from a collision on (post-collision padding: a crashed car stays crashed, and the
+  steps after the collision carry label 1, mask 1, whatever the actions).
+* After an episode end that is not a collision (a time-limit truncation, or a termination for
+  another reason) the remaining steps are masked out (mask 0): nothing is known about them.
+* Windows never read across an episode end or the write pointer: padded steps get random actions
+  drawn from the action space, and windows that would need data not yet written are not sampled.
+
+For value presets a window also returns the rewards and the observation to bootstrap from after
+``bootstrap_steps`` steps (or fewer, at a truncation), like SB3's ``NStepReplayBuffer``.
+
+Memory: stacked image observations (frames stacked in the channel axis, as GCGHallway-v0 or
+``VecFrameStack`` produce them) store each frame once, so 10^6 transitions of 36 x 64 grayscale
+frames take 2.3 GB instead of 9.2 GB for the 4-frame stacks. Every added observation is checked
+against the previous one, so a stack that does not slide frame by frame raises an error instead of
+silently storing wrong data.
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.buffers import BaseBuffer, ReplayBuffer
+from stable_baselines3.common.preprocessing import get_action_dim, is_image_space
+from stable_baselines3.common.vec_env import VecNormalize
+
+__all__ = ["SequenceReplayBuffer", "SequenceSamples"]
+
+
+class SequenceSamples(NamedTuple):
+    """A batch of H-step windows (torch tensors on the buffer's device).
+
+    :param observations: ``o_t``, shape (B, *obs_shape), the stored dtype (uint8 for images).
+    :param actions: ``a_t .. a_{t+H-1}``, shape (B, H, action_dim) float32 (discrete: indices).
+    :param labels: collision labels, shape (B, H) float32, 1 from a collision on.
+    :param masks: 1 where a label is defined, shape (B, H) float32.
+    :param rewards: ``r_t .. r_{t+L-1}``, shape (B, L) float32 with L = max(H, N), 0 after the
+        episode end.
+    :param bootstrap_observations: ``o_{t+n}`` to bootstrap a value from, (B, *obs_shape).
+    :param bootstrap_steps: ``n``, the rewards summed before bootstrapping, shape (B,) int64.
+    :param bootstrap_valid: 1 unless the episode terminated within those ``n`` steps, (B,).
+    """
+
+    observations: th.Tensor
+    actions: th.Tensor
+    labels: th.Tensor
+    masks: th.Tensor
+    rewards: th.Tensor
+    bootstrap_observations: th.Tensor | None
+    bootstrap_steps: th.Tensor | None
+    bootstrap_valid: th.Tensor | None
+
+
+class SequenceReplayBuffer(ReplayBuffer):
+    """Replay buffer of transitions sampled as H-step windows (see the module docstring).
+
+    It derives from SB3's ``ReplayBuffer`` so that ``save_replay_buffer`` and
+    ``load_replay_buffer`` work, but stores its own arrays.
+
+    :param buffer_size: capacity in transitions (over all envs, as in SB3).
+    :param observation_space: observation space (images channel-first, as SB3 stores them).
+    :param action_space: ``Box`` or ``Discrete`` action space.
+    :param device: where samples are put.
+    :param n_envs: number of parallel envs.
+    :param optimize_memory_usage: not supported (frames are de-duplicated instead).
+    :param handle_timeout_termination: treat ``info["TimeLimit.truncated"]`` as a truncation
+        (masked) rather than a termination.
+    :param horizon: H, the window length.
+    :param bootstrap_steps: N for value presets (0: no bootstrap data is returned).
+    :param collision_key: the info key holding the collision label, e.g. ``"crashed"``.
+    :param dedup_frames: store stacked image frames once (only for image spaces).
+    :param frame_channels: channels per frame in a stacked image (1 for grayscale).
+    """
+
+    def __init__(
+        self,
+        buffer_size: int,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        device: th.device | str = "auto",
+        n_envs: int = 1,
+        optimize_memory_usage: bool = False,
+        handle_timeout_termination: bool = True,
+        horizon: int = 16,
+        bootstrap_steps: int = 0,
+        collision_key: str = "collision",
+        dedup_frames: bool = True,
+        frame_channels: int = 1,
+    ) -> None:
+        if not isinstance(observation_space, spaces.Box):
+            raise ValueError(f"GCG needs a Box observation space, got {observation_space}")
+        if not isinstance(action_space, (spaces.Box, spaces.Discrete)):
+            raise ValueError(f"GCG needs a Box or Discrete action space, got {action_space}")
+        if optimize_memory_usage:
+            raise ValueError(
+                "optimize_memory_usage=True is not supported by SequenceReplayBuffer: it already "
+                "stores each image frame once (dedup_frames=True)"
+            )
+        if horizon < 1 or bootstrap_steps < 0:
+            raise ValueError(
+                f"horizon = {horizon} must be >= 1 and bootstrap_steps = {bootstrap_steps} >= 0"
+            )
+        BaseBuffer.__init__(self, buffer_size, observation_space, action_space, device, n_envs)
+        self.buffer_size = max(buffer_size // n_envs, 1)
+        self.optimize_memory_usage = False
+        self.handle_timeout_termination = handle_timeout_termination
+        self.horizon, self.bootstrap_steps = horizon, bootstrap_steps
+        self.collision_key = collision_key
+        self.action_dim = get_action_dim(action_space)
+
+        shape = self.obs_shape
+        channels = shape[0] if len(shape) == 3 else 0
+        self.dedup = bool(
+            dedup_frames
+            and is_image_space(observation_space, check_channels=False)
+            and len(shape) == 3
+            and channels > frame_channels
+            and channels % frame_channels == 0
+        )
+        self.frame_channels = frame_channels if self.dedup else channels
+        self.n_frames = channels // frame_channels if self.dedup else 1
+        n, e = self.buffer_size, n_envs
+        store_shape = (frame_channels, *shape[1:]) if self.dedup else shape
+        self.observations = np.zeros((n, e, *store_shape), dtype=observation_space.dtype)
+        self.actions = np.zeros((n, e, self.action_dim), dtype=np.float32)
+        self.rewards = np.zeros((n, e), dtype=np.float32)
+        self.collisions = np.zeros((n, e), dtype=bool)
+        self.terminated = np.zeros((n, e), dtype=bool)
+        self.ends = np.zeros((n, e), dtype=bool)
+        self.age = np.zeros((n, e), dtype=np.int64)  # steps since the episode's first obs
+        self.final_observations: dict[tuple[int, int], np.ndarray] = {}  # at truncations
+        self.start_stacks: dict[tuple[int, int], np.ndarray] = {}  # starts not first-repeated
+        self._episode_age = np.zeros(e, dtype=np.int64)
+        self._previous_obs: np.ndarray | None = None
+        # SB3's ReplayBuffer API exposes these; they alias the arrays above.
+        self.dones, self.timeouts = self.ends, np.zeros((1, e), dtype=np.float32)
+
+    # ---- writing ---------------------------------------------------------------------------
+    @property
+    def nbytes(self) -> int:
+        """Bytes held by the arrays (the sparse episode-start and truncation stacks excluded)."""
+        arrays = (
+            self.observations,
+            self.actions,
+            self.rewards,
+            self.collisions,
+            self.terminated,
+            self.ends,
+            self.age,
+        )
+        return sum(a.nbytes for a in arrays)
+
+    def _labels(self, infos: list[dict[str, Any]]) -> np.ndarray:
+        try:
+            return np.array([bool(info[self.collision_key]) for info in infos])
+        except KeyError:
+            keys = sorted(infos[0]) if infos else []
+            raise KeyError(
+                f"GCG reads the collision label from info[{self.collision_key!r}], but the env's "
+                f"info has only the keys {keys}; pass collision_key=... naming the key that "
+                "reports collisions (highway-env: 'crashed')"
+            ) from None
+
+    def add(
+        self,
+        obs: np.ndarray,
+        next_obs: np.ndarray,
+        action: np.ndarray,
+        reward: np.ndarray,
+        done: np.ndarray,
+        infos: list[dict[str, Any]],
+    ) -> None:
+        """Store one step of every env (SB3's ``ReplayBuffer.add`` signature)."""
+        obs = np.asarray(obs).reshape((self.n_envs, *self.obs_shape))
+        labels = self._labels(infos)
+        pos = self.pos
+        for key in [k for k in (*self.final_observations, *self.start_stacks) if k[0] == pos]:
+            self.final_observations.pop(key, None)
+            self.start_stacks.pop(key, None)
+        ages = self._episode_age
+        if self.dedup:
+            c = self.frame_channels
+            for env in range(self.n_envs):
+                if ages[env] > 0:
+                    assert self._previous_obs is not None
+                    if not np.array_equal(obs[env, :-c], self._previous_obs[env, c:]):
+                        raise ValueError(
+                            "SequenceReplayBuffer(dedup_frames=True) expects stacked frames that "
+                            f"slide by {c} channel(s) per step (oldest first), but observation "
+                            f"{self.pos} of env {env} does not continue the previous one; pass "
+                            "replay_buffer_kwargs={'frame_channels': ...} or "
+                            "{'dedup_frames': False}"
+                        )
+                elif not all(
+                    np.array_equal(obs[env, j * c : (j + 1) * c], obs[env, -c:])
+                    for j in range(self.n_frames - 1)
+                ):
+                    self.start_stacks[(pos, env)] = obs[env].copy()
+            self.observations[pos] = obs[:, -c:]
+            self._previous_obs = obs.copy()
+        else:
+            self.observations[pos] = obs
+        self.actions[pos] = np.asarray(action).reshape((self.n_envs, self.action_dim))
+        self.rewards[pos] = np.asarray(reward).reshape(self.n_envs)
+        self.collisions[pos] = labels
+        done = np.asarray(done, dtype=bool).reshape(self.n_envs)
+        timeout = np.array([info.get("TimeLimit.truncated", False) for info in infos], dtype=bool)
+        if not self.handle_timeout_termination:
+            timeout[:] = False
+        self.ends[pos] = done
+        self.terminated[pos] = done & ~timeout
+        self.age[pos] = ages
+        next_obs = np.asarray(next_obs).reshape((self.n_envs, *self.obs_shape))
+        for env in np.flatnonzero(done & timeout):
+            self.final_observations[(pos, int(env))] = next_obs[env].copy()
+        self._episode_age = np.where(done, 0, ages + 1)
+        self.pos += 1
+        if self.pos == self.buffer_size:
+            self.full = True
+            self.pos = 0
+
+    # ---- reading ---------------------------------------------------------------------------
+    def _observations(self, t: np.ndarray, env: np.ndarray) -> np.ndarray:
+        """Observations at positions ``t`` (B,) of envs ``env`` (B,), rebuilt from frames."""
+        if not self.dedup:
+            return self.observations[t, env]
+        age = self.age[t, env]
+        k, c = self.n_frames, self.frame_channels
+        back = np.minimum(np.arange(k - 1, -1, -1)[None, :], age[:, None])  # (B, k)
+        source = (t[:, None] - back) % self.buffer_size
+        frames = self.observations[source, env[:, None]]  # (B, k, c, H, W)
+        stacked = frames.reshape((len(t), k * c, *frames.shape[3:]))
+        if self.start_stacks:
+            for i in np.flatnonzero(age < k - 1):
+                start = (int(t[i] - age[i]) % self.buffer_size, int(env[i]))
+                if start in self.start_stacks:  # the episode began with a non-repeated stack
+                    old = (k - 1 - int(age[i])) * c
+                    stacked[i, :old] = self.start_stacks[start][c * int(age[i]) : c * (k - 1)]
+        return stacked
+
+    def _valid_count(self) -> tuple[int, int]:
+        """Number of valid window starts and the offset of the first one."""
+        needed = max(self.horizon, self.bootstrap_steps)
+        if self.full:
+            skip = self.n_frames - 1 if self.dedup else 0
+            return self.buffer_size - needed - skip, self.pos + skip
+        return self.pos - needed, 0
+
+    def sample(self, batch_size: int, env: VecNormalize | None = None) -> SequenceSamples:
+        """Uniformly sample ``batch_size`` windows (``env`` is not supported: pass None)."""
+        if env is not None:
+            raise ValueError("SequenceReplayBuffer does not support VecNormalize")
+        count, first = self._valid_count()
+        if count <= 0:
+            raise ValueError(
+                f"the buffer holds {self.size()} steps per env, too few for windows of "
+                f"{max(self.horizon, self.bootstrap_steps)} steps; set learning_starts higher"
+            )
+        t = (first + np.random.randint(0, count, size=batch_size)) % self.buffer_size
+        env_index = np.random.randint(0, self.n_envs, size=batch_size)
+        return self._get_samples(t, env_index)
+
+    def _random_actions(self, shape: tuple[int, ...]) -> np.ndarray:
+        if isinstance(self.action_space, spaces.Discrete):
+            n = int(self.action_space.n)
+            return np.random.randint(0, n, size=(*shape, 1)).astype(np.float32)
+        return np.random.uniform(-1.0, 1.0, size=(*shape, self.action_dim)).astype(np.float32)
+
+    def _get_samples(  # type: ignore[override]
+        self, t: np.ndarray, env: np.ndarray
+    ) -> SequenceSamples:
+        h, n = self.horizon, self.buffer_size
+        steps = (t[:, None] + np.arange(max(h, self.bootstrap_steps))[None, :]) % n
+        e = env[:, None]
+        ends, collisions = self.ends[steps, e], self.collisions[steps, e]
+        # The label window stops at the first collision or episode end (inclusive).
+        stop = ends | collisions
+        before = (np.cumsum(stop, axis=1) - stop) > 0  # a stop happened at an earlier step
+        inside = ~before
+        first = np.argmax(stop, axis=1)
+        crashed = stop.any(axis=1) & collisions[np.arange(len(t)), first]
+        after_crash = before & crashed[:, None]
+        labels = np.where(inside, collisions, after_crash)[:, :h]
+        masks = (inside | after_crash)[:, :h]
+        actions = self.actions[steps[:, :h], e]
+        actions = np.where(inside[:, :h, None], actions, self._random_actions(actions.shape[:2]))
+        # Rewards stop at episode ends only: a collision in lifelong mode does not end returns.
+        before_end = (np.cumsum(ends, axis=1) - ends) > 0
+        rewards = np.where(before_end, 0.0, self.rewards[steps, e])
+        data = [self._observations(t, env), actions, labels, masks, rewards]
+        tensors = [self.to_torch(np.asarray(x)) for x in data]
+        tensors[0] = th.as_tensor(data[0], device=self.device)  # keep uint8 images as they are
+        for i in (1, 2, 3, 4):
+            tensors[i] = tensors[i].float()
+        boot: list[th.Tensor | None] = [None, None, None]
+        if self.bootstrap_steps:
+            boot = self._bootstrap(t, env, steps)
+        return SequenceSamples(*tensors, *boot)  # type: ignore[arg-type]
+
+    def _bootstrap(
+        self, t: np.ndarray, env: np.ndarray, steps: np.ndarray
+    ) -> list[th.Tensor | None]:
+        """Rewards-then-bootstrap data of N-step returns that stop at episode ends only."""
+        big_n = self.bootstrap_steps
+        e = env[:, None]
+        ends = self.ends[steps[:, :big_n], e]
+        has_end = ends.any(axis=1)
+        first_end = np.argmax(ends, axis=1)
+        count = np.where(has_end, first_end + 1, big_n)  # rewards before bootstrapping
+        end_pos = steps[np.arange(len(t)), first_end]
+        terminated = has_end & self.terminated[end_pos, env]
+        boot_t = (t + count) % self.buffer_size
+        observations = self._observations(boot_t, env)
+        for i in np.flatnonzero(has_end & ~terminated):  # truncated: the stored final obs
+            observations[i] = self.final_observations[(int(end_pos[i]), int(env[i]))]
+        return [
+            th.as_tensor(observations, device=self.device),
+            th.as_tensor(count, device=self.device),
+            th.as_tensor((~terminated).astype(np.float32), device=self.device),
+        ]

@@ -1,0 +1,386 @@
+"""GCG: self-supervised deep RL with generalized computation graphs, as an SB3 algorithm."""
+
+from __future__ import annotations
+
+from typing import Any, ClassVar, TypeVar
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
+from stable_baselines3.common.utils import polyak_update
+from torch.nn import functional
+
+from gcg_agent.buffers import SequenceReplayBuffer, SequenceSamples
+from gcg_agent.policies import CnnPolicy, GCGPolicy, MlpPolicy
+
+__all__ = ["GCG", "PRESETS", "PiecewiseSchedule"]
+
+SelfGCG = TypeVar("SelfGCG", bound="GCG")
+
+#: The paper's instantiations of one graph (DESIGN.md's preset table). ``bootstrap``: the value
+#: b-hat is trained to an N = H step double-Q target with a target network.
+PRESETS: dict[str, dict[str, Any]] = {
+    "collision": {"horizon": 16, "objective": "collision", "bootstrap": False},
+    "double_q": {"horizon": 1, "objective": "value", "bootstrap": True},
+    "nstep_double_q": {"horizon": 5, "objective": "value", "bootstrap": True},
+    "hybrid": {"horizon": 16, "objective": "hybrid", "bootstrap": True},
+}
+
+
+class PiecewiseSchedule:
+    """Piecewise-linear function of the env step, constant outside its points.
+
+    :param points: ``[(env_step, value), ...]`` with increasing env steps.
+    """
+
+    def __init__(self, points: list[tuple[int, float]]) -> None:
+        steps = [p[0] for p in points]
+        if not points or steps != sorted(steps) or len(set(steps)) != len(steps):
+            raise ValueError(
+                f"schedule points {points!r} must be a non-empty list of "
+                "(env_step, value) pairs with strictly increasing env steps"
+            )
+        self.points = [(int(s), float(v)) for s, v in points]
+
+    def __call__(self, step: int) -> float:
+        steps, values = zip(*self.points, strict=True)
+        return float(np.interp(step, steps, values))
+
+    def __repr__(self) -> str:
+        return f"PiecewiseSchedule({self.points})"
+
+
+class GCG(OffPolicyAlgorithm):
+    """Generalized Computation Graph (GCG) agent.
+
+    Paper: Kahn, Villaflor, Ding, Abbeel, Levine, "Self-supervised Deep Reinforcement Learning
+    with Generalized Computation Graphs for Robot Navigation", ICRA 2018,
+    https://arxiv.org/abs/1709.10489
+
+    A model ``G(o_t, a_t .. a_{t+H-1})`` predicts per-step collision logits (y-hat) and values
+    (b-hat); a model-predictive planner scores K sampled action sequences and executes the first
+    action of the best one. The ``collision`` preset (the paper's approach) learns from collision
+    labels alone, ``double_q`` and ``nstep_double_q`` are the value-based baselines of the same
+    graph, ``hybrid`` mixes both.
+
+    :param policy: ``"CnnPolicy"`` (images), ``"MlpPolicy"`` (vectors) or a ``GCGPolicy`` class.
+    :param env: the environment (Gymnasium env, VecEnv or registered id); its info must report
+        collisions under ``collision_key``.
+    :param preset: ``"collision"``, ``"double_q"``, ``"nstep_double_q"`` or ``"hybrid"``; sets
+        the horizon, objective and bootstrapping, each overridable below.
+    :param horizon: H, actions per sequence (preset default: 16, 1, 5, 16).
+    :param num_samples: K, sequences scored per planning step (paper: 4096).
+    :param planner: ``"random_shooting"`` (paper) or ``"cem"``.
+    :param planner_kwargs: CEM settings: ``iterations`` (3), ``elites`` (64), ``init_std``
+        (0.5), ``smoothing`` (0.1).
+    :param objective: override the preset's planning objective (``"collision"``, ``"value"``,
+        ``"hybrid"``).
+    :param bootstrap: override whether b-hat is trained to a bootstrapped double-Q target.
+    :param learning_rate: Adam learning rate, constant or schedule (paper: 1e-4).
+    :param buffer_size: replay capacity in transitions.
+    :param learning_starts: env steps of uniformly random actions before training and planning.
+    :param batch_size: windows per gradient step (paper: 32).
+    :param gamma: discount of the value targets.
+    :param train_freq: train every ``train_freq`` env steps (int or ``(n, "step"|"episode")``).
+    :param gradient_steps: gradient steps per training round (paper: 4 per env step).
+    :param target_update_interval: env steps between hard target-network updates.
+    :param target_num_samples: sequences sampled to pick the double-Q argmax action sequence
+        at the next state (all sequences when a Discrete space has fewer).
+    :param max_grad_norm: gradient-norm clipping.
+    :param exploration_schedule: ``[(env_step, value), ...]``: the Gaussian noise std on
+        continuous actions (default 0.25 -> 0.05 -> 0.005 at steps 0, 25k, 50k) or the
+        epsilon of epsilon-greedy on discrete actions (default 1.0 -> 0.1 -> 0.01). A function of
+        the env step alone, so that resumed training continues it exactly.
+    :param collision_key: the info key of the collision label (highway-env: ``"crashed"``).
+    :param value_weight: weight of b-hat in the hybrid objective.
+    :param speed_weight: planning reward per unit of normalised speed command (0: off).
+    :param replay_buffer_kwargs: extra ``SequenceReplayBuffer`` settings (``dedup_frames``,
+        ``frame_channels``).
+    :param policy_kwargs: extra ``GCGPolicy`` settings (network sizes, features extractor...).
+    :param stats_window_size: episodes averaged in the rollout logs.
+    :param tensorboard_log: tensorboard log folder (None: no tensorboard).
+    :param verbose: 0 silent, 1 training info, 2 debug.
+    :param seed: seed of the random generators (numpy, torch, the planner, the env).
+    :param device: ``"auto"``, ``"cpu"`` or ``"cuda"``.
+    :param _init_setup_model: build the networks at construction (SB3 convention).
+    """
+
+    policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
+        "CnnPolicy": CnnPolicy,
+        "MlpPolicy": MlpPolicy,
+    }
+    policy: GCGPolicy
+    replay_buffer: SequenceReplayBuffer
+
+    def __init__(
+        self,
+        policy: str | type[GCGPolicy],
+        env: GymEnv | str,
+        preset: str = "collision",
+        horizon: int | None = None,
+        num_samples: int = 4096,
+        planner: str = "random_shooting",
+        planner_kwargs: dict[str, Any] | None = None,
+        objective: str | None = None,
+        bootstrap: bool | None = None,
+        learning_rate: float | Schedule = 1e-4,
+        buffer_size: int = 1_000_000,
+        learning_starts: int = 1000,
+        batch_size: int = 32,
+        gamma: float = 0.99,
+        train_freq: int | tuple[int, str] = 1,
+        gradient_steps: int = 4,
+        target_update_interval: int = 1000,
+        target_num_samples: int = 128,
+        max_grad_norm: float = 10.0,
+        exploration_schedule: list[tuple[int, float]] | None = None,
+        collision_key: str = "collision",
+        value_weight: float = 1.0,
+        speed_weight: float = 0.0,
+        replay_buffer_kwargs: dict[str, Any] | None = None,
+        policy_kwargs: dict[str, Any] | None = None,
+        stats_window_size: int = 100,
+        tensorboard_log: str | None = None,
+        verbose: int = 0,
+        seed: int | None = None,
+        device: th.device | str = "auto",
+        _init_setup_model: bool = True,
+    ) -> None:
+        if preset not in PRESETS:
+            raise ValueError(f"preset = {preset!r} is not known: must be one of {list(PRESETS)}")
+        settings = PRESETS[preset]
+        self.preset = preset
+        self.horizon = int(settings["horizon"] if horizon is None else horizon)
+        self.objective = settings["objective"] if objective is None else objective
+        self.bootstrap = bool(settings["bootstrap"] if bootstrap is None else bootstrap)
+        for name, value, low in (
+            ("horizon", self.horizon, 1),
+            ("num_samples", num_samples, 1),
+            ("batch_size", batch_size, 1),
+            ("target_update_interval", target_update_interval, 1),
+            ("target_num_samples", target_num_samples, 1),
+        ):
+            if not isinstance(value, (int, np.integer)) or value < low:
+                raise ValueError(f"{name} = {value!r} is not allowed: must be an integer >= {low}")
+        if self.objective in ("value", "hybrid") and not self.bootstrap:
+            raise ValueError(
+                f"objective = {self.objective!r} plans with b-hat, which is only "
+                "trained with bootstrap=True"
+            )
+        self.num_samples, self.planner = int(num_samples), planner
+        self.planner_kwargs = planner_kwargs
+        self.target_update_interval = int(target_update_interval)
+        self.target_num_samples = int(target_num_samples)
+        self.max_grad_norm = max_grad_norm
+        self.collision_key = collision_key
+        self.value_weight, self.speed_weight = value_weight, speed_weight
+        self._exploration_points = exploration_schedule
+        buffer_kwargs = {
+            "horizon": self.horizon,
+            "collision_key": collision_key,
+            "bootstrap_steps": self.horizon if self.bootstrap else 0,
+            **(replay_buffer_kwargs or {}),
+        }
+        super().__init__(
+            policy,
+            env,
+            learning_rate,
+            buffer_size=buffer_size,
+            learning_starts=learning_starts,
+            batch_size=batch_size,
+            tau=1.0,
+            gamma=gamma,
+            train_freq=train_freq,
+            gradient_steps=gradient_steps,
+            replay_buffer_class=SequenceReplayBuffer,
+            replay_buffer_kwargs=buffer_kwargs,
+            policy_kwargs=policy_kwargs,
+            stats_window_size=stats_window_size,
+            tensorboard_log=tensorboard_log,
+            verbose=verbose,
+            device=device,
+            seed=seed,
+            support_multi_env=True,
+            sde_support=False,
+            supported_action_spaces=(spaces.Box, spaces.Discrete),
+        )
+        if _init_setup_model:
+            self._setup_model()
+
+    def _setup_model(self) -> None:
+        self.policy_kwargs = {
+            "horizon": self.horizon,
+            "num_samples": self.num_samples,
+            "planner": self.planner,
+            "planner_kwargs": self.planner_kwargs,
+            "objective": self.objective,
+            "value_weight": self.value_weight,
+            "speed_weight": self.speed_weight,
+            "use_target": self.bootstrap,
+            **self.policy_kwargs,
+        }
+        super()._setup_model()
+        self.policy.reseed(0 if self.seed is None else self.seed)
+        discrete = isinstance(self.action_space, spaces.Discrete)
+        default = (
+            [(0, 1.0), (25_000, 0.1), (50_000, 0.01)]
+            if discrete
+            else [(0, 0.25), (25_000, 0.05), (50_000, 0.005)]
+        )
+        self.exploration_schedule = PiecewiseSchedule(self._exploration_points or default)
+        self.exploration_rate = self.exploration_schedule(self.num_timesteps)
+
+    # ---- acting ------------------------------------------------------------------------------
+    def _sample_action(
+        self, learning_starts: int, action_noise: Any = None, n_envs: int = 1
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """Random before ``learning_starts``; then the plan plus scheduled exploration."""
+        if self.num_timesteps < learning_starts:
+            unscaled = np.array([self.action_space.sample() for _ in range(n_envs)])
+            buffer_action = (
+                self.policy.scale_action(unscaled)
+                if isinstance(self.action_space, spaces.Box)
+                else unscaled
+            )
+            return unscaled, buffer_action
+        assert self._last_obs is not None
+        self.policy.set_training_mode(False)
+        obs, _ = self.policy.obs_to_tensor(self._last_obs)
+        best, _ = self.policy.plan(obs, deterministic=False)
+        first = best[:, 0].cpu().numpy()  # (n_envs, A) scaled / indices
+        rate = self.exploration_rate
+        if isinstance(self.action_space, spaces.Discrete):
+            actions = first[:, 0].astype(np.int64)
+            explore = np.random.random(n_envs) < rate
+            actions[explore] = np.random.randint(0, int(self.action_space.n), explore.sum())
+            return actions, actions
+        scaled = np.clip(first + rate * np.random.standard_normal(first.shape), -1.0, 1.0)
+        return self.policy.unscale_action(scaled), scaled
+
+    def _on_step(self) -> None:
+        """After each env step: exploration schedule, target network, logs."""
+        self.exploration_rate = self.exploration_schedule(self.num_timesteps)
+        self.logger.record("rollout/exploration_rate", self.exploration_rate)
+        if self.bootstrap and self.num_timesteps % self.target_update_interval < self.n_envs:
+            assert self.policy.model_target is not None
+            polyak_update(
+                self.policy.model.parameters(), self.policy.model_target.parameters(), 1.0
+            )
+
+    # ---- learning ----------------------------------------------------------------------------
+    @th.no_grad()
+    def _value_targets(self, data: SequenceSamples) -> th.Tensor:
+        """N-step double-Q targets: rewards, then the target net's b-hat of the online net's
+        best sequence at the bootstrap observation."""
+        policy = self.policy
+        assert policy.model_target is not None and data.bootstrap_observations is not None
+        assert data.bootstrap_steps is not None and data.bootstrap_valid is not None
+        batch = data.rewards.shape[0]
+        steps = th.arange(data.rewards.shape[1], device=self.device)
+        discounts = self.gamma ** steps.float()
+        used = (steps[None] < data.bootstrap_steps[:, None]).float()
+        returns = (data.rewards * discounts * used).sum(dim=1)
+        candidates = self._target_candidates(batch)
+        online = policy.encode(data.bootstrap_observations)
+        _, b_online = policy.model.unroll(
+            *(s.repeat_interleave(candidates.shape[1], 0) for s in online),
+            candidates.reshape(-1, *candidates.shape[2:]),
+        )
+        best = b_online[:, -1].reshape(batch, -1).argmax(dim=1)
+        chosen = candidates[th.arange(batch, device=self.device), best]
+        _, b_target = policy.evaluate(data.bootstrap_observations, chosen, policy.model_target)
+        bootstrap = self.gamma ** data.bootstrap_steps.float() * data.bootstrap_valid
+        return returns + bootstrap * b_target[:, -1]
+
+    def _target_candidates(self, batch: int) -> th.Tensor:
+        """Action sequences (batch, K', H, A) for the double-Q argmax: every sequence of a small
+        Discrete space, else ``target_num_samples`` uniform ones."""
+        planner = self.policy.planner
+        if planner.n_actions is not None and planner.n_actions**self.horizon <= (
+            self.target_num_samples
+        ):
+            grids = th.meshgrid(
+                *[th.arange(planner.n_actions, device=self.device)] * self.horizon, indexing="ij"
+            )
+            every = th.stack([g.reshape(-1) for g in grids], dim=1).float()[..., None]
+            return every[None].expand(batch, *every.shape)
+        return planner.uniform(
+            (batch, self.target_num_samples), self.policy.generator(False), self.device
+        )
+
+    def _loss(self, data: SequenceSamples) -> tuple[th.Tensor, dict[str, float]]:
+        y_hat, b_hat = self.policy.evaluate(data.observations, data.actions)
+        logs: dict[str, float] = {}
+        loss = th.zeros((), device=self.device)
+        if self.objective in ("collision", "hybrid"):
+            bce = functional.binary_cross_entropy_with_logits(y_hat, data.labels, reduction="none")
+            collision_loss = (bce * data.masks).sum() / data.masks.sum().clamp_min(1.0)
+            loss = loss + collision_loss
+            logs["train/collision_loss"] = collision_loss.item()
+            predicted = (y_hat > 0).float()
+            accuracy = ((predicted == data.labels).float() * data.masks).sum()
+            logs["train/collision_accuracy"] = (accuracy / data.masks.sum().clamp_min(1)).item()
+        if self.bootstrap:
+            value_loss = functional.mse_loss(b_hat[:, -1], self._value_targets(data))
+            loss = loss + value_loss
+            logs["train/value_loss"] = value_loss.item()
+        return loss, logs
+
+    def train(self, gradient_steps: int, batch_size: int = 32) -> None:
+        self.policy.set_training_mode(True)
+        self._update_learning_rate(self.policy.optimizer)
+        totals: dict[str, list[float]] = {}
+        for step in range(gradient_steps):
+            data = self.replay_buffer.sample(batch_size)
+            loss, logs = self._loss(data)
+            where = (
+                f"at gradient step {self._n_updates + step + 1} (env step "
+                f"{self.num_timesteps}, preset {self.preset!r})"
+            )
+            if not th.isfinite(loss):
+                raise FloatingPointError(
+                    f"GCG loss is {loss.item()} {where}; the weights were "
+                    "not updated. Lower learning_rate or max_grad_norm."
+                )
+            self.policy.optimizer.zero_grad()
+            loss.backward()
+            norm = th.nn.utils.clip_grad_norm_(self.policy.model.parameters(), self.max_grad_norm)
+            if not th.isfinite(norm):
+                self.policy.optimizer.zero_grad()
+                raise FloatingPointError(
+                    f"GCG gradient norm is {norm.item()} {where}; the weights were not updated."
+                )
+            self.policy.optimizer.step()
+            for key, value in {"train/loss": loss.item(), **logs}.items():
+                totals.setdefault(key, []).append(value)
+        self._n_updates += gradient_steps
+        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
+        for key, values in totals.items():
+            self.logger.record(key, float(np.mean(values)))
+
+    def learn(
+        self: SelfGCG,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        log_interval: int = 4,
+        tb_log_name: str = "GCG",
+        reset_num_timesteps: bool = True,
+        progress_bar: bool = False,
+    ) -> SelfGCG:
+        return super().learn(
+            total_timesteps=total_timesteps,
+            callback=callback,
+            log_interval=log_interval,
+            tb_log_name=tb_log_name,
+            reset_num_timesteps=reset_num_timesteps,
+            progress_bar=progress_bar,
+        )
+
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), "exploration_schedule"]
+
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        return ["policy", "policy.optimizer"], []

@@ -1,0 +1,352 @@
+"""The generalized computation graph and the GCG policy that plans with it.
+
+``GCGModel`` is ``G(o_t, a_t .. a_{t+H-1}) -> (y_hat, b_hat)``, each (B, H): an observation
+encoder (SB3 features extractor, then an MLP) gives the initial state of an LSTM that runs over
+the embedded future actions; per-step heads read the LSTM output. ``y_hat`` is a collision logit
+(collision presets) and ``b_hat`` a value (value presets). One module serves every preset.
+
+``GCGPolicy`` owns the model (and a target copy for bootstrapped presets), the optimizer and a
+planner; ``predict`` plans K action sequences and returns the first action of the best (MPC).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch as th
+from gymnasium import spaces
+from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.torch_layers import (
+    BaseFeaturesExtractor,
+    FlattenExtractor,
+    NatureCNN,
+    create_mlp,
+)
+from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
+from torch import nn
+
+from gcg_agent.planners import Planner, make_planner
+
+__all__ = ["OBJECTIVES", "CnnPolicy", "GCGModel", "GCGPolicy", "MlpPolicy"]
+
+#: Planning objectives: what a sequence's score is made of.
+OBJECTIVES = ("collision", "value", "hybrid")
+
+
+class GCGModel(nn.Module):
+    """``G(obs, actions[H]) -> (y_hat[H], b_hat[H])``.
+
+    :param features_extractor: SB3 features extractor of the (preprocessed) observation.
+    :param action_space: ``Box`` (actions in [-1, 1]) or ``Discrete`` (one-hot inputs).
+    :param obs_net_arch: hidden sizes of the MLP after the features extractor.
+    :param action_net_arch: hidden sizes of the per-step action embedding.
+    :param rnn_units: LSTM hidden size; its initial (h, c) comes from the observation encoding.
+    :param head_net_arch: hidden sizes of the y-hat and b-hat heads.
+    :param activation_fn: activation between layers.
+    """
+
+    def __init__(
+        self,
+        features_extractor: BaseFeaturesExtractor,
+        action_space: spaces.Space,
+        obs_net_arch: list[int],
+        action_net_arch: list[int],
+        rnn_units: int = 64,
+        head_net_arch: list[int] | None = None,
+        activation_fn: type[nn.Module] = nn.ReLU,
+    ) -> None:
+        super().__init__()
+        head_net_arch = [32] if head_net_arch is None else head_net_arch
+        self.features_extractor = features_extractor
+        self.n_actions = int(action_space.n) if isinstance(action_space, spaces.Discrete) else 0
+        action_in = self.n_actions or int(np.prod(action_space.shape))
+        obs_layers = create_mlp(features_extractor.features_dim, -1, obs_net_arch, activation_fn)
+        self.obs_net = nn.Sequential(*obs_layers)
+        obs_out = obs_net_arch[-1] if obs_net_arch else features_extractor.features_dim
+        self.initial_state = nn.Linear(obs_out, 2 * rnn_units)
+        self.action_net = nn.Sequential(*create_mlp(action_in, -1, action_net_arch, activation_fn))
+        action_out = action_net_arch[-1] if action_net_arch else action_in
+        self.rnn = nn.LSTM(action_out, rnn_units, batch_first=True)
+        self.y_head = nn.Sequential(*create_mlp(rnn_units, 1, head_net_arch, activation_fn))
+        self.b_head = nn.Sequential(*create_mlp(rnn_units, 1, head_net_arch, activation_fn))
+        self.rnn_units = rnn_units
+
+    def encode(self, features: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
+        """Initial LSTM state (h0, c0), each (B, rnn_units), from extracted features (B, F)."""
+        h0, c0 = self.initial_state(self.obs_net(features)).chunk(2, dim=-1)
+        return th.tanh(h0).contiguous(), c0.contiguous()
+
+    def unroll(
+        self, h0: th.Tensor, c0: th.Tensor, actions: th.Tensor
+    ) -> tuple[th.Tensor, th.Tensor]:
+        """Run the LSTM from (h0, c0) (N, U) over ``actions`` (N, H, A): y_hat, b_hat (N, H)."""
+        if self.n_actions:
+            actions = nn.functional.one_hot(actions[..., 0].long(), self.n_actions).float()
+        out, _ = self.rnn(self.action_net(actions), (h0[None], c0[None]))
+        return self.y_head(out)[..., 0], self.b_head(out)[..., 0]
+
+
+class GCGPolicy(BasePolicy):
+    """GCG policy: the computation graph, its optimizer and an MPC planner.
+
+    :param observation_space: observation space (images channel-first, as SB3 passes them).
+    :param action_space: ``Box`` or ``Discrete``.
+    :param lr_schedule: learning-rate schedule (SB3).
+    :param horizon: H, actions per sequence.
+    :param num_samples: K, sequences the planner scores per observation.
+    :param planner: ``"random_shooting"`` or ``"cem"``.
+    :param planner_kwargs: extra planner settings (CEM: iterations, elites, init_std, smoothing).
+    :param objective: ``"collision"`` (minus the summed collision probability), ``"value"``
+        (b-hat after H actions) or ``"hybrid"`` (both, b-hat weighted by ``value_weight``).
+    :param value_weight: weight of b-hat in the ``hybrid`` objective.
+    :param speed_weight: reward per unit of normalised speed command (second action entry),
+        summed over the sequence, added to the objective (0: off).
+    :param use_target: also build a target copy of the model (bootstrapped presets).
+    :param net_arch: hidden sizes of the MLP after the features extractor (default: [128] after
+        NatureCNN's 256 units, as the paper's FC 256 + FC 128; [256, 128] for vector inputs).
+    :param action_net_arch: hidden sizes of the action embedding (default [16, 16]).
+    :param rnn_units: LSTM size (default 64, as the paper).
+    :param head_net_arch: hidden sizes of the per-step heads (default [32]).
+    :param activation_fn: activation function.
+    :param features_extractor_class: SB3 features extractor (NatureCNN: conv 32/64/64, kernels
+        8/4/3, strides 4/2/1, then FC).
+    :param features_extractor_kwargs: its keyword arguments.
+    :param normalize_images: divide images by 255.
+    :param optimizer_class: optimizer (Adam).
+    :param optimizer_kwargs: its keyword arguments.
+    :param planner_seed: seed of the planner's samples for ``deterministic=True``.
+    """
+
+    def __init__(
+        self,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        lr_schedule: Schedule,
+        horizon: int = 16,
+        num_samples: int = 4096,
+        planner: str = "random_shooting",
+        planner_kwargs: dict[str, Any] | None = None,
+        objective: str = "collision",
+        value_weight: float = 1.0,
+        speed_weight: float = 0.0,
+        use_target: bool = False,
+        net_arch: list[int] | None = None,
+        action_net_arch: list[int] | None = None,
+        rnn_units: int = 64,
+        head_net_arch: list[int] | None = None,
+        activation_fn: type[nn.Module] = nn.ReLU,
+        features_extractor_class: type[BaseFeaturesExtractor] = NatureCNN,
+        features_extractor_kwargs: dict[str, Any] | None = None,
+        normalize_images: bool = True,
+        optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
+        optimizer_kwargs: dict[str, Any] | None = None,
+        planner_seed: int = 0,
+    ) -> None:
+        if features_extractor_class is NatureCNN and features_extractor_kwargs is None:
+            features_extractor_kwargs = {"features_dim": 256}
+        super().__init__(
+            observation_space,
+            action_space,
+            features_extractor_class,
+            features_extractor_kwargs,
+            optimizer_class=optimizer_class,
+            optimizer_kwargs=optimizer_kwargs,
+            normalize_images=normalize_images,
+            squash_output=isinstance(action_space, spaces.Box),
+        )
+        if objective not in OBJECTIVES:
+            raise ValueError(
+                f"objective = {objective!r} is not known: must be one of {list(OBJECTIVES)}"
+            )
+        if speed_weight and not (
+            isinstance(action_space, spaces.Box) and action_space.shape[0] >= 2
+        ):
+            raise ValueError(
+                f"speed_weight = {speed_weight} needs a Box action space whose "
+                f"second entry is the speed, got {action_space}"
+            )
+        if net_arch is None:
+            net_arch = [128] if features_extractor_class is NatureCNN else [256, 128]
+        self.horizon, self.num_samples = horizon, num_samples
+        self.planner_name = planner
+        self.planner_kwargs = dict(planner_kwargs or {})
+        self.objective, self.value_weight, self.speed_weight = objective, value_weight, speed_weight
+        self.use_target = use_target
+        self.net_arch = net_arch
+        self.action_net_arch = [16, 16] if action_net_arch is None else action_net_arch
+        self.rnn_units, self.head_net_arch = rnn_units, head_net_arch
+        self.activation_fn = activation_fn
+        self.planner_seed = planner_seed
+        self.planner: Planner = make_planner(
+            planner, action_space, horizon, num_samples, **self.planner_kwargs
+        )
+        self._generator: th.Generator | None = None
+        self._build(lr_schedule)
+
+    def _make_model(self) -> GCGModel:
+        return GCGModel(
+            self.make_features_extractor(),
+            self.action_space,
+            self.net_arch,
+            self.action_net_arch,
+            self.rnn_units,
+            self.head_net_arch,
+            self.activation_fn,
+        )
+
+    def _build(self, lr_schedule: Schedule) -> None:
+        self.model = self._make_model()
+        self.model_target = self._make_model() if self.use_target else None
+        if self.model_target is not None:
+            self.model_target.load_state_dict(self.model.state_dict())
+            self.model_target.train(False)
+        self.optimizer = self.optimizer_class(
+            self.model.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs
+        )
+
+    def _get_constructor_parameters(self) -> dict[str, Any]:
+        data = super()._get_constructor_parameters()
+        data.update(
+            horizon=self.horizon,
+            num_samples=self.num_samples,
+            planner=self.planner_name,
+            planner_kwargs=self.planner_kwargs,
+            objective=self.objective,
+            value_weight=self.value_weight,
+            speed_weight=self.speed_weight,
+            use_target=self.use_target,
+            net_arch=self.net_arch,
+            action_net_arch=self.action_net_arch,
+            rnn_units=self.rnn_units,
+            head_net_arch=self.head_net_arch,
+            activation_fn=self.activation_fn,
+            features_extractor_class=self.features_extractor_class,
+            features_extractor_kwargs=self.features_extractor_kwargs,
+            normalize_images=self.normalize_images,
+            planner_seed=self.planner_seed,
+        )
+        return data
+
+    # ---- model evaluation ------------------------------------------------------------------
+    def encode(self, obs: PyTorchObs, model: GCGModel | None = None) -> tuple[th.Tensor, th.Tensor]:
+        """Initial LSTM state of ``model`` (default: the online model) for observations."""
+        model = self.model if model is None else model
+        return model.encode(self.extract_features(obs, model.features_extractor))
+
+    def evaluate(
+        self, obs: PyTorchObs, actions: th.Tensor, model: GCGModel | None = None
+    ) -> tuple[th.Tensor, th.Tensor]:
+        """``G(obs, actions)``: y_hat, b_hat (B, H) for observations (B, ...) and (B, H, A)."""
+        model = self.model if model is None else model
+        h0, c0 = self.encode(obs, model)
+        return model.unroll(h0, c0, actions)
+
+    def score_sequences(
+        self,
+        state: tuple[th.Tensor, th.Tensor],
+        candidates: th.Tensor,
+        model: GCGModel | None = None,
+    ) -> th.Tensor:
+        """Planning objective of candidates (B, K, H, A) from encodings (B, U): (B, K)."""
+        model = self.model if model is None else model
+        batch, k = candidates.shape[:2]
+        h0, c0 = (s.repeat_interleave(k, dim=0) for s in state)
+        y_hat, b_hat = model.unroll(h0, c0, candidates.reshape(batch * k, *candidates.shape[2:]))
+        if self.objective == "value":
+            score = b_hat[:, -1]
+        else:
+            score = -th.sigmoid(y_hat).sum(dim=1)
+            if self.objective == "hybrid":
+                score = score + self.value_weight * b_hat[:, -1]
+        score = score.reshape(batch, k)
+        if self.speed_weight:
+            score = score + self.speed_weight * candidates[..., 1].sum(dim=-1)
+        return score
+
+    # ---- planning ----------------------------------------------------------------------------
+    def generator(self, deterministic: bool) -> th.Generator:
+        """The planner's random source: fixed-seed when deterministic, else a running stream."""
+        if deterministic:
+            return th.Generator(device=self.device).manual_seed(self.planner_seed)
+        if self._generator is None:
+            self._generator = th.Generator(device=self.device).manual_seed(self.planner_seed + 1)
+        return self._generator
+
+    def reseed(self, seed: int) -> None:
+        """Restart the stochastic planning stream (the algorithm calls it with its seed)."""
+        self._generator = th.Generator(device=self.device).manual_seed(int(seed))
+
+    @th.no_grad()
+    def plan(
+        self, obs: PyTorchObs, deterministic: bool = True, warm_start: th.Tensor | None = None
+    ) -> tuple[th.Tensor, th.Tensor | None]:
+        """Best action sequences (B, H, A) in the model's action format, and the planner state."""
+        state = self.encode(obs)
+        batch = state[0].shape[0]
+        return self.planner.plan(
+            lambda c: self.score_sequences(state, c),
+            batch,
+            self.generator(deterministic),
+            self.device,
+            warm_start,
+        )
+
+    def _predict(self, observation: PyTorchObs, deterministic: bool = True) -> th.Tensor:
+        best, _ = self.plan(observation, deterministic)
+        first = best[:, 0]
+        return first[:, 0].long() if isinstance(self.action_space, spaces.Discrete) else first
+
+    def predict(  # type: ignore[override]
+        self,
+        observation: np.ndarray,
+        state: tuple[np.ndarray, ...] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = False,
+    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        """Plan and return the first action of the best sequence (MPC).
+
+        ``state`` is the planner's warm start (CEM: the previous plan, shifted by one step), as a
+        recurrent policy's state; it is reset where ``episode_start`` is set. Random shooting has
+        no state. With ``deterministic=True`` and ``state=None`` the result is a pure function of
+        the observation and the weights.
+        """
+        self.set_training_mode(False)
+        obs_tensor, vectorized = self.obs_to_tensor(observation)
+        warm = None
+        if state is not None and state[0] is not None:
+            warm = th.as_tensor(state[0], device=self.device)
+            if episode_start is not None:
+                keep = th.as_tensor(~np.asarray(episode_start, dtype=bool), device=self.device)
+                width = warm.shape[-1]
+                fresh = th.full_like(warm, 1.0 / width) if self.planner.discrete else 0 * warm
+                warm = th.where(keep[:, None, None], warm, fresh)
+        best, new_state = self.plan(obs_tensor, deterministic, warm)
+        first = best[:, 0]
+        if isinstance(self.action_space, spaces.Discrete):
+            actions = first[:, 0].long().cpu().numpy()
+        else:
+            actions = self.unscale_action(first.cpu().numpy())
+        if not vectorized:
+            actions = actions.squeeze(axis=0)
+        out_state = None if new_state is None else (new_state.cpu().numpy(),)
+        return actions, out_state  # type: ignore[return-value]
+
+    def forward(self, obs: PyTorchObs, deterministic: bool = True) -> th.Tensor:
+        return self._predict(obs, deterministic)
+
+    def set_training_mode(self, mode: bool) -> None:
+        super().set_training_mode(mode)
+        if self.model_target is not None:
+            self.model_target.train(False)
+
+
+class MlpPolicy(GCGPolicy):
+    """GCG policy for vector observations (e.g. ``depth`` or highway-env kinematics)."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("features_extractor_class", FlattenExtractor)
+        super().__init__(*args, **kwargs)
+
+
+CnnPolicy = GCGPolicy
