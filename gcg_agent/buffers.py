@@ -47,6 +47,8 @@ class SequenceSamples(NamedTuple):
     :param bootstrap_observations: ``o_{t+n}`` to bootstrap a value from, (B, *obs_shape).
     :param bootstrap_steps: ``n``, the rewards summed before bootstrapping, shape (B,) int64.
     :param bootstrap_valid: 1 unless the episode terminated within those ``n`` steps, (B,).
+    :param value_masks: 1 where the value target is known, (B,): 0 only for windows cut by a
+        training restart (the env was reset mid-episode, so the next observation is unknown).
     """
 
     observations: th.Tensor
@@ -57,6 +59,7 @@ class SequenceSamples(NamedTuple):
     bootstrap_observations: th.Tensor | None
     bootstrap_steps: th.Tensor | None
     bootstrap_valid: th.Tensor | None
+    value_masks: th.Tensor | None
 
 
 class SequenceReplayBuffer(ReplayBuffer):
@@ -254,6 +257,10 @@ class SequenceReplayBuffer(ReplayBuffer):
             return self.buffer_size - needed - skip, self.pos + skip
         return self.pos - needed, 0
 
+    def can_sample(self) -> bool:
+        """Whether enough steps are stored for at least one full window per env."""
+        return self._valid_count()[0] > 0
+
     def sample(self, batch_size: int, env: VecNormalize | None = None) -> SequenceSamples:
         """Uniformly sample ``batch_size`` windows (``env`` is not supported: pass None)."""
         if env is not None:
@@ -300,7 +307,7 @@ class SequenceReplayBuffer(ReplayBuffer):
         tensors[0] = th.as_tensor(data[0], device=self.device)  # keep uint8 images as they are
         for i in (1, 2, 3, 4):
             tensors[i] = tensors[i].float()
-        boot: list[th.Tensor | None] = [None, None, None]
+        boot: list[th.Tensor | None] = [None, None, None, None]
         if self.bootstrap_steps:
             boot = self._bootstrap(t, env, steps)
         return SequenceSamples(*tensors, *boot)  # type: ignore[arg-type]
@@ -319,10 +326,30 @@ class SequenceReplayBuffer(ReplayBuffer):
         terminated = has_end & self.terminated[end_pos, env]
         boot_t = (t + count) % self.buffer_size
         observations = self._observations(boot_t, env)
+        known = np.ones(len(t), dtype=np.float32)
         for i in np.flatnonzero(has_end & ~terminated):  # truncated: the stored final obs
-            observations[i] = self.final_observations[(int(end_pos[i]), int(env[i]))]
+            final = self.final_observations.get((int(end_pos[i]), int(env[i])))
+            if final is None:  # cut by cut_episodes(): no next observation
+                known[i] = 0.0
+            else:
+                observations[i] = final
         return [
             th.as_tensor(observations, device=self.device),
             th.as_tensor(count, device=self.device),
             th.as_tensor((~terminated).astype(np.float32), device=self.device),
+            th.as_tensor(known, device=self.device),
         ]
+
+    def cut_episodes(self) -> None:
+        """End every episode in progress at its last stored step (the env is being reset).
+
+        Windows never read past the cut; its label steps are masked like a truncation and value
+        targets that would bootstrap across it are masked (``value_masks``).
+        """
+        if self.size() == 0:
+            return
+        last = (self.pos - 1) % self.buffer_size
+        running = self._episode_age > 0
+        self.ends[last, running] = True
+        self.terminated[last, running] = False
+        self._episode_age[:] = 0

@@ -81,7 +81,8 @@ class GCG(OffPolicyAlgorithm):
     :param bootstrap: override whether b-hat is trained to a bootstrapped double-Q target.
     :param learning_rate: Adam learning rate, constant or schedule (paper: 1e-4).
     :param buffer_size: replay capacity in transitions.
-    :param learning_starts: env steps of uniformly random actions before training and planning.
+    :param learning_starts: env steps of uniformly random actions before training and planning
+        (training also waits until every env has stored more than ``horizon`` steps).
     :param batch_size: windows per gradient step (paper: 32).
     :param gamma: discount of the value targets.
     :param train_freq: train every ``train_freq`` env steps (int or ``(n, "step"|"episode")``).
@@ -324,12 +325,16 @@ class GCG(OffPolicyAlgorithm):
             accuracy = ((predicted == data.labels).float() * data.masks).sum()
             logs["train/collision_accuracy"] = (accuracy / data.masks.sum().clamp_min(1)).item()
         if self.bootstrap:
-            value_loss = functional.mse_loss(b_hat[:, -1], self._value_targets(data))
+            assert data.value_masks is not None
+            error = (b_hat[:, -1] - self._value_targets(data)) ** 2
+            value_loss = (error * data.value_masks).sum() / data.value_masks.sum().clamp_min(1.0)
             loss = loss + value_loss
             logs["train/value_loss"] = value_loss.item()
         return loss, logs
 
     def train(self, gradient_steps: int, batch_size: int = 32) -> None:
+        if not self.replay_buffer.can_sample():
+            return  # fewer stored steps per env than one window needs: wait for more data
         self.policy.set_training_mode(True)
         self._update_learning_rate(self.policy.optimizer)
         totals: dict[str, list[float]] = {}
@@ -360,6 +365,20 @@ class GCG(OffPolicyAlgorithm):
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         for key, values in totals.items():
             self.logger.record(key, float(np.mean(values)))
+
+    def _setup_learn(
+        self,
+        total_timesteps: int,
+        callback: MaybeCallback = None,
+        reset_num_timesteps: bool = True,
+        tb_log_name: str = "run",
+        progress_bar: bool = False,
+    ) -> tuple[int, Any]:
+        if (reset_num_timesteps or self._last_obs is None) and self.replay_buffer is not None:
+            self.replay_buffer.cut_episodes()  # SB3 resets the env: the running episodes end
+        return super()._setup_learn(
+            total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
+        )
 
     def learn(
         self: SelfGCG,

@@ -1,0 +1,182 @@
+"""Learning benchmark: GCG (collision preset) on GCGHallway-v0, evaluated as it learns.
+
+Trains one run per seed for ``--steps`` env steps and every ``--eval-every`` steps evaluates the
+deterministic planner on a separate env for ``--eval-episodes`` episodes (each capped at 1000
+steps = 500 m). Writes one JSON per seed (atomically) and a learning-curve PNG.
+
+Usage::
+
+    python -m benchmarks.learn_gcg --seeds 0 1 2 --steps 50000 --out results/learn_gcg
+    python -m benchmarks.learn_gcg --plot results/learn_gcg   # only redraw the curve
+"""
+
+from __future__ import annotations
+
+import argparse
+import datetime as dt
+import json
+import os
+import platform
+import time
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import torch as th
+from stable_baselines3.common.callbacks import BaseCallback
+
+import gcg_envs
+from gcg_agent import GCG
+
+
+def evaluate_distance(model: GCG, env: gym.Env, episodes: int, seed: int) -> list[float]:
+    """Metres driven per deterministic episode (to the first collision or the step cap)."""
+    distances = []
+    for episode in range(episodes):
+        obs, info = env.reset(seed=seed + episode)
+        done = False
+        while not done:
+            action, _ = model.predict(obs, deterministic=True)
+            obs, _, terminated, truncated, info = env.step(action)
+            done = terminated or truncated
+        distances.append(float(info["distance"]))
+    return distances
+
+
+class DistanceEval(BaseCallback):
+    """Evaluates every ``every`` env steps and records the curve and training collisions."""
+
+    def __init__(self, env_id: str, every: int, episodes: int, seed: int) -> None:
+        super().__init__()
+        self.eval_env = gym.make(env_id)
+        self.every, self.episodes, self.seed = every, episodes, seed
+        self.curve: list[dict[str, Any]] = []
+        self.train_collisions = 0
+        self.start = time.perf_counter()
+
+    def _on_step(self) -> bool:
+        self.train_collisions += sum(bool(i.get("collision")) for i in self.locals["infos"])
+        if self.num_timesteps % self.every == 0:
+            begin = time.perf_counter()
+            distances = evaluate_distance(
+                self.model, self.eval_env, self.episodes, seed=10_000 + 100 * self.seed
+            )
+            point = {
+                "env_steps": self.num_timesteps,
+                "mean_distance": float(np.mean(distances)),
+                "distances": distances,
+                "train_collisions": self.train_collisions,
+                "wall_clock_s": time.perf_counter() - self.start,
+                "eval_s": time.perf_counter() - begin,
+            }
+            self.curve.append(point)
+            print(
+                f"  seed {self.seed} step {self.num_timesteps}: "
+                f"{point['mean_distance']:.1f} m, {self.train_collisions} train collisions, "
+                f"{point['wall_clock_s']:.0f} s",
+                flush=True,
+            )
+        return True
+
+
+def run_seed(args: argparse.Namespace, seed: int) -> dict[str, Any]:
+    th.set_num_threads(args.threads)
+    env = gym.make(args.env)
+    model = GCG(
+        "CnnPolicy",
+        env,
+        preset="collision",
+        num_samples=args.num_samples,
+        learning_starts=args.learning_starts,
+        gradient_steps=args.gradient_steps,
+        batch_size=args.batch_size,
+        learning_rate=args.learning_rate,
+        seed=seed,
+        device="cpu",
+    )
+    callback = DistanceEval(args.env, args.eval_every, args.eval_episodes, seed)
+    start = time.perf_counter()
+    model.learn(args.steps, callback=callback)
+    return {
+        "seed": seed,
+        "env": args.env,
+        "settings": {k: v for k, v in vars(args).items() if k not in ("seeds", "out", "plot")},
+        "curve": callback.curve,
+        "wall_clock_s": time.perf_counter() - start,
+        "date": dt.date.today().isoformat(),
+        "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
+        "versions": {"gcg_nav": gcg_envs.__version__, "torch": th.__version__},
+    }
+
+
+def plot(out: Path) -> Path:
+    """Mean evaluation distance vs env steps, one line per seed and their mean."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    runs = [json.loads(p.read_text()) for p in sorted(out.glob("seed_*.json"))]
+    if not runs:
+        raise FileNotFoundError(f"no seed_*.json results in {out}")
+    fig, ax = plt.subplots(figsize=(6.5, 4))
+    curves = []
+    for run in runs:
+        steps = [p["env_steps"] for p in run["curve"]]
+        values = [p["mean_distance"] for p in run["curve"]]
+        curves.append(values)
+        ax.plot(steps, values, alpha=0.4, label=f"seed {run['seed']}")
+    length = min(len(c) for c in curves)
+    ax.plot(steps[:length], np.mean([c[:length] for c in curves], axis=0), "k", lw=2, label="mean")
+    ax.axhline(300, color="gray", ls="--", lw=1, label="target 300 m")
+    ax.set(
+        xlabel="env steps",
+        ylabel="mean eval distance before collision [m]",
+        title="GCG (collision, H=16) on GCGHallway-v0",
+        ylim=(0, 510),
+    )
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    path = out / "learning_curve.png"
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--env", default="GCGHallway-v0")
+    parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
+    parser.add_argument("--steps", type=int, default=50_000)
+    parser.add_argument("--eval-every", type=int, default=5_000)
+    parser.add_argument("--eval-episodes", type=int, default=10)
+    parser.add_argument("--num-samples", type=int, default=256)
+    parser.add_argument("--gradient-steps", type=int, default=1)
+    parser.add_argument("--batch-size", type=int, default=32)
+    parser.add_argument("--learning-rate", type=float, default=1e-4)
+    parser.add_argument("--learning-starts", type=int, default=1000)
+    parser.add_argument("--threads", type=int, default=1, help="torch threads per run")
+    parser.add_argument("--out", type=Path, default=Path("results/learn_gcg"))
+    parser.add_argument("--plot", type=Path, help="only redraw the curve of this folder")
+    args = parser.parse_args(argv)
+    if args.plot:
+        print(plot(args.plot))
+        return
+    args.out.mkdir(parents=True, exist_ok=True)
+    for seed in args.seeds:
+        result = run_seed(args, seed)
+        path = args.out / f"seed_{seed}.json"
+        tmp = path.with_suffix(".tmp")
+        tmp.write_text(json.dumps(result, indent=1))
+        tmp.replace(path)
+        print(
+            f"seed {seed}: final {result['curve'][-1]['mean_distance']:.1f} m, "
+            f"{result['wall_clock_s'] / 60:.1f} min",
+            flush=True,
+        )
+    print(plot(args.out))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,233 @@
+"""GCG as an SB3 algorithm: presets learn, save/load, predict, callbacks, resume, errors."""
+
+from __future__ import annotations
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch as th
+from stable_baselines3.common.callbacks import CheckpointCallback, EvalCallback
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.evaluation import evaluate_policy
+from stable_baselines3.common.logger import configure
+from stable_baselines3.common.vec_env import VecTransposeImage
+
+import gcg_envs  # noqa: F401
+from gcg_agent import GCG, PRESETS, GCGPolicy, MlpPolicy
+from gcg_agent.policies import GCGModel
+
+TINY = {
+    "num_samples": 16,
+    "target_num_samples": 8,
+    "learning_starts": 40,
+    "gradient_steps": 1,
+    "batch_size": 8,
+    "buffer_size": 5000,
+    "seed": 0,
+    "device": "cpu",
+}
+
+
+def tiny(env, preset: str = "collision", **kwargs) -> GCG:
+    return GCG("CnnPolicy", env, preset=preset, **{**TINY, **kwargs})
+
+
+@pytest.mark.parametrize("preset", list(PRESETS))
+@pytest.mark.parametrize("env_id", ["GCGHallway-v0", "GCGHallwayDiscrete-v0"])
+def test_every_preset_learns_a_little(preset, env_id):
+    env = gym.make(env_id)
+    model = tiny(env, preset).learn(100)
+    assert model.num_timesteps == 100 and model._n_updates > 0
+    assert np.isfinite(model.logger.name_to_value["train/loss"])
+    obs, _ = env.reset(seed=0)
+    action, _ = model.predict(obs, deterministic=True)
+    assert env.action_space.contains(
+        action if env_id.endswith("Discrete-v0") else action.astype(np.float32)
+    )
+
+
+def test_presets_instantiate_the_paper_graph():
+    env = gym.make("GCGHallway-v0")
+    for preset, horizon, target in (
+        ("collision", 16, False),
+        ("double_q", 1, True),
+        ("nstep_double_q", 5, True),
+        ("hybrid", 16, True),
+    ):
+        model = tiny(env, preset)
+        assert model.horizon == horizon == model.policy.horizon
+        assert (model.policy.model_target is not None) == target
+    model = tiny(env, "collision", horizon=8, num_samples=32)
+    assert model.policy.horizon == 8 and model.policy.planner.num_samples == 32
+    net = model.policy.model
+    convs = [m for m in net.features_extractor.cnn if isinstance(m, th.nn.Conv2d)]
+    assert [(c.out_channels, c.kernel_size[0], c.stride[0]) for c in convs] == [
+        (32, 8, 4),
+        (64, 4, 2),
+        (64, 3, 1),
+    ]
+    assert net.features_extractor.features_dim == 256  # FC 256 ...
+    assert net.obs_net[0].out_features == 128  # ... then FC 128
+    assert net.rnn.hidden_size == 64 and isinstance(net.rnn, th.nn.LSTM)
+    assert model.learning_rate == 1e-4 and model.batch_size == 8
+
+
+def test_model_output_shapes():
+    env = gym.make("GCGHallway-v0")
+    policy = tiny(env).policy
+    obs = th.zeros((3, 4, 36, 64), dtype=th.uint8)
+    y_hat, b_hat = policy.evaluate(obs, th.zeros((3, 16, 1)))
+    assert y_hat.shape == b_hat.shape == (3, 16)
+    assert isinstance(policy.model, GCGModel)
+
+
+def test_save_load_gives_identical_deterministic_predictions(tmp_path):
+    env = gym.make("GCGHallway-v0")
+    model = tiny(env, num_samples=64).learn(80)
+    obs, _ = env.reset(seed=3)
+    first, _ = model.predict(obs, deterministic=True)
+    again, _ = model.predict(obs, deterministic=True)
+    np.testing.assert_array_equal(first, again)  # a pure function of obs and weights
+    model.save(tmp_path / "gcg")
+    loaded = GCG.load(tmp_path / "gcg", env=env, device="cpu")
+    np.testing.assert_array_equal(loaded.predict(obs, deterministic=True)[0], first)
+    for key, value in model.get_parameters()["policy"].items():
+        th.testing.assert_close(loaded.get_parameters()["policy"][key], value)
+    loaded.set_parameters(model.get_parameters())
+
+
+@pytest.mark.parametrize("n_envs", [1, 4])
+def test_predict_shapes_on_vec_envs(n_envs):
+    venv = make_vec_env("GCGHallway-v0", n_envs=n_envs, seed=0)
+    model = tiny(venv).learn(80)
+    obs = venv.reset()
+    actions, state = model.predict(obs, deterministic=True)
+    assert actions.shape == (n_envs, 1) and state is None
+    discrete = make_vec_env("GCGHallwayDiscrete-v0", n_envs=n_envs, seed=0)
+    model = tiny(discrete).learn(80)
+    actions, _ = model.predict(discrete.reset(), deterministic=True)
+    assert actions.shape == (n_envs,) and actions.dtype.kind == "i"
+
+
+def test_cem_state_is_passed_like_a_recurrent_state():
+    venv = make_vec_env("GCGHallway-v0", n_envs=2, seed=0)
+    model = tiny(venv, planner="cem", planner_kwargs={"iterations": 2, "elites": 4})
+    obs = venv.reset()
+    actions, state = model.predict(obs, deterministic=True)
+    assert state[0].shape == (2, 16, 1)
+    again, _ = model.predict(
+        obs, state=state, episode_start=np.array([True, True]), deterministic=True
+    )
+    np.testing.assert_array_equal(actions, again)  # a reset state plans from scratch
+    evaluate_policy(model, venv, n_eval_episodes=2)
+
+
+def test_channel_first_observations_work():
+    venv = VecTransposeImage(make_vec_env("GCGHallway-v0", n_envs=1, seed=0))
+    assert venv.observation_space.shape == (4, 36, 64)
+    model = tiny(venv).learn(60)
+    actions, _ = model.predict(venv.reset(), deterministic=True)
+    assert actions.shape == (1, 1)
+
+
+def test_mlp_policy_on_depth_observations():
+    env = gym.make("GCGHallway-v0", config={"observation": {"type": "depth"}})
+    model = GCG("MlpPolicy", env, **TINY).learn(60)
+    assert isinstance(model.policy, MlpPolicy)
+    assert model.policy.model.obs_net[0].in_features == 4 * 64
+    model = GCG("MlpPolicy", env, policy_kwargs={"net_arch": [32], "rnn_units": 16}, **TINY)
+    assert model.policy.model.rnn.hidden_size == 16
+
+
+def test_highway_env_with_its_collision_key():
+    import highway_env  # noqa: F401
+
+    env = gym.make("highway-fast-v0")
+    model = GCG("MlpPolicy", env, collision_key="crashed", **{**TINY, "learning_starts": 20})
+    model.learn(40)
+    assert model.replay_buffer.collision_key == "crashed" and model._n_updates > 0
+
+
+def test_missing_collision_key_fails_on_the_first_step():
+    env = gym.make("GCGHallway-v0")
+    model = tiny(env, collision_key="bump")
+    with pytest.raises(KeyError, match=r"info\['bump'\]"):
+        model.learn(5)
+
+
+def test_callbacks_logger_and_evaluate_policy(tmp_path):
+    env = gym.make("GCGHallway-v0")
+    model = tiny(env)
+    model.set_logger(configure(str(tmp_path / "log"), ["csv"]))
+    eval_cb = EvalCallback(
+        gym.make("GCGHallway-v0"), eval_freq=50, n_eval_episodes=1, log_path=str(tmp_path / "eval")
+    )
+    checkpoint = CheckpointCallback(save_freq=50, save_path=str(tmp_path / "ckpt"))
+    model.learn(100, callback=[eval_cb, checkpoint], log_interval=1)
+    assert (tmp_path / "eval" / "evaluations.npz").exists()
+    assert sorted(p.name for p in (tmp_path / "ckpt").iterdir()) == [
+        "rl_model_100_steps.zip",
+        "rl_model_50_steps.zip",
+    ]
+    assert "train/collision_loss" in (tmp_path / "log" / "progress.csv").read_text()
+    mean, _ = evaluate_policy(model, env, n_eval_episodes=2)
+    assert mean > 0
+
+
+def test_exploration_schedules_and_resume_exactly(tmp_path):
+    env = gym.make("GCGHallwayDiscrete-v0")
+    model = tiny(env, exploration_schedule=[(0, 1.0), (100, 0.1), (200, 0.01)])
+    model.learn(150)
+    assert model.exploration_rate == pytest.approx(0.1 - 0.09 * 0.5)
+    model.save(tmp_path / "m")
+    model.save_replay_buffer(tmp_path / "buffer")
+    resumed = GCG.load(tmp_path / "m", env=env, device="cpu")
+    resumed.load_replay_buffer(tmp_path / "buffer")
+    assert resumed.replay_buffer.size() == model.replay_buffer.size()
+    assert resumed.replay_buffer.pos == model.replay_buffer.pos
+    resumed.learn(100, reset_num_timesteps=False)
+    assert resumed.num_timesteps == 250
+    assert resumed.exploration_rate == pytest.approx(0.01)  # the schedule continued at 250
+    continuous = tiny(gym.make("GCGHallway-v0"))
+    assert continuous.exploration_schedule(0) == 0.25
+    assert continuous.exploration_schedule(25_000) == 0.05
+    assert continuous.exploration_schedule(60_000) == 0.005
+
+
+def test_nan_loss_stops_with_a_clear_error_and_keeps_the_weights(tmp_path, monkeypatch):
+    env = gym.make("GCGHallway-v0")
+    model = tiny(env).learn(60)
+    before = {k: v.clone() for k, v in model.policy.state_dict().items()}
+    real_sample = model.replay_buffer.sample
+
+    def poisoned(batch_size, env=None):
+        data = real_sample(batch_size)
+        return data._replace(labels=data.labels * float("nan"))
+
+    monkeypatch.setattr(model.replay_buffer, "sample", poisoned)
+    with pytest.raises(FloatingPointError, match=r"loss is nan at gradient step \d+ \(env step"):
+        model.learn(10, reset_num_timesteps=False)
+    for key, value in model.policy.state_dict().items():
+        assert th.equal(value, before[key]), key
+    model.save(tmp_path / "after_nan")  # still a valid model
+    GCG.load(tmp_path / "after_nan", device="cpu")
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "fragment"),
+    [
+        ({"preset": "sarsa"}, "preset = 'sarsa' is not known"),
+        ({"horizon": 0}, "horizon = 0 is not allowed"),
+        ({"num_samples": -1}, "num_samples = -1"),
+        ({"objective": "value"}, "only trained with bootstrap=True"),
+        ({"planner": "mppi"}, "planner = 'mppi'"),
+        ({"exploration_schedule": [(10, 1.0), (5, 0.1)]}, "strictly increasing"),
+    ],
+)
+def test_bad_arguments_are_clear_errors(kwargs, fragment):
+    with pytest.raises(ValueError, match=fragment.replace("(", r"\(").replace(")", r"\)")):
+        GCG("CnnPolicy", gym.make("GCGHallway-v0"), **{**TINY, **kwargs})
+
+
+def test_policy_class_is_exposed():
+    assert GCG.policy_aliases["CnnPolicy"] is GCGPolicy

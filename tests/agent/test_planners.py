@@ -1,0 +1,85 @@
+"""Planners find the known-best sequence of toy score functions."""
+
+from __future__ import annotations
+
+import pytest
+import torch as th
+from gymnasium import spaces
+
+from gcg_agent.planners import CEM, RandomShooting, make_planner
+
+BOX = spaces.Box(-1.0, 1.0, (2,))
+TARGET = th.tensor([0.5, -0.25])
+
+
+def distance_score(candidates: th.Tensor) -> th.Tensor:
+    """Higher is better: minus the squared distance of every step to TARGET."""
+    return -((candidates - TARGET) ** 2).sum(dim=(-1, -2))
+
+
+def count_twos(candidates: th.Tensor) -> th.Tensor:
+    return (candidates[..., 0] == 2).float().sum(dim=-1)
+
+
+def generator(seed: int = 0) -> th.Generator:
+    return th.Generator().manual_seed(seed)
+
+
+def test_random_shooting_returns_the_best_of_its_samples():
+    planner = RandomShooting(BOX, horizon=3, num_samples=4096)
+    best, state = planner.plan(distance_score, 2, generator(), th.device("cpu"))
+    assert best.shape == (2, 3, 2) and state is None
+    assert best.abs().max() <= 1.0
+    # Exactly the best of the candidates drawn from the same generator state.
+    candidates = planner.uniform((2, 4096), generator(), th.device("cpu"))
+    expected = candidates[th.arange(2), distance_score(candidates).argmax(dim=1)]
+    assert th.equal(best, expected)
+    assert distance_score(best[:, None]).min() > -0.2  # near TARGET at every step
+
+
+def test_random_shooting_discrete_finds_the_all_twos_sequence():
+    planner = RandomShooting(spaces.Discrete(3), horizon=4, num_samples=512)
+    best, _ = planner.plan(count_twos, 1, generator(), th.device("cpu"))
+    assert best[0, :, 0].tolist() == [2.0, 2.0, 2.0, 2.0]
+
+
+def test_cem_beats_random_shooting_at_equal_samples():
+    rs = RandomShooting(BOX, horizon=8, num_samples=256)
+    cem = CEM(BOX, horizon=8, num_samples=256, iterations=5, elites=32)
+    best_rs, _ = rs.plan(distance_score, 4, generator(), th.device("cpu"))
+    best_cem, mean = cem.plan(distance_score, 4, generator(), th.device("cpu"))
+    assert mean.shape == (4, 8, 2)
+    assert distance_score(best_cem[:, None]).mean() > distance_score(best_rs[:, None]).mean()
+    th.testing.assert_close(best_cem.mean(dim=(0, 1)), TARGET, atol=0.1, rtol=0)
+
+
+def test_cem_discrete_and_warm_start_shift():
+    cem = CEM(spaces.Discrete(3), horizon=5, num_samples=64, iterations=4, elites=8)
+    best, probs = cem.plan(count_twos, 1, generator(), th.device("cpu"))
+    assert best[0, :, 0].tolist() == [2.0] * 5
+    assert probs.shape == (1, 5, 3) and th.allclose(probs.sum(-1), th.ones(1, 5))
+    shifted = cem._shifted(probs, 1, th.device("cpu"))
+    th.testing.assert_close(shifted[:, :4], probs[:, 1:])
+    th.testing.assert_close(shifted[:, 4], th.full((1, 3), 1 / 3))
+
+
+def test_same_generator_seed_same_plan():
+    planner = make_planner("cem", BOX, 4, 64, iterations=2, elites=8)
+    a, _ = planner.plan(distance_score, 1, generator(3), th.device("cpu"))
+    b, _ = planner.plan(distance_score, 1, generator(3), th.device("cpu"))
+    c, _ = planner.plan(distance_score, 1, generator(4), th.device("cpu"))
+    assert th.equal(a, b) and not th.equal(a, c)
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "fragment"),
+    [
+        ({"name": "mppi"}, "planner = 'mppi' is not known"),
+        ({"name": "cem", "elites": 100}, "1 <= elites <= num_samples"),
+        ({"name": "random_shooting", "horizon": 0}, "must be >= 1"),
+    ],
+)
+def test_bad_planner_settings(kwargs, fragment):
+    settings = {"action_space": BOX, "horizon": 4, "num_samples": 64, **kwargs}
+    with pytest.raises(ValueError, match=fragment.replace("(", r"\(").replace(")", r"\)")):
+        make_planner(**settings)
