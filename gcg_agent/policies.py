@@ -77,6 +77,55 @@ class GCGModel(nn.Module):
         h0, c0 = self.initial_state(self.obs_net(features)).chunk(2, dim=-1)
         return th.tanh(h0).contiguous(), c0.contiguous()
 
+    @th.no_grad()
+    def rollout(
+        self,
+        h0: th.Tensor,
+        c0: th.Tensor,
+        actions: th.Tensor,
+        values: bool = True,
+        chunk: int = 1024,
+    ) -> tuple[th.Tensor, th.Tensor | None]:
+        """Inference-only :meth:`unroll` for planning, equal to it up to float rounding.
+
+        Faster for thousands of sequences: it works through ``chunk`` sequences at a time so
+        that the gates stay in cache, folds the input and recurrent matmuls of each step into
+        one, and evaluates the heads step by step. ``h0``/``c0`` may be (1, U), shared by every
+        sequence (one observation), or (N, U). Skips b-hat when ``values`` is False.
+        """
+        if self.n_actions:
+            actions = nn.functional.one_hot(actions[..., 0].long(), self.n_actions).float()
+        rnn, units = self.rnn, self.rnn_units
+        weight = th.cat([rnn.weight_ih_l0, rnn.weight_hh_l0], dim=1).t().contiguous()
+        bias = rnn.bias_ih_l0 + rnn.bias_hh_l0
+        n, horizon = actions.shape[:2]
+        width = rnn.input_size
+        y_hat = th.empty((n, horizon), device=actions.device)
+        b_hat = th.empty((n, horizon), device=actions.device) if values else None
+        shared = h0.shape[0] == 1
+        for start in range(0, n, chunk):
+            stop = min(start + chunk, n)
+            rows = stop - start
+            embedded = self.action_net(actions[start:stop].reshape(rows * horizon, -1))
+            embedded = embedded.view(rows, horizon, width)
+            state = th.empty((rows, width + units), device=actions.device)
+            state[:, width:] = h0 if shared else h0[start:stop]
+            c = c0.expand(rows, units) if shared else c0[start:stop]
+            for t in range(horizon):
+                state[:, :width] = embedded[:, t]
+                gates = th.addmm(bias, state, weight)  # i, f, g, o as nn.LSTM
+                gates[:, : 2 * units].sigmoid_()
+                gates[:, 2 * units : 3 * units].tanh_()
+                gates[:, 3 * units :].sigmoid_()
+                i, f, g, o = gates.chunk(4, dim=1)
+                c = th.addcmul(f * c, i, g)
+                h = o * th.tanh(c)
+                state[:, width:] = h
+                y_hat[start:stop, t] = self.y_head(h)[:, 0]
+                if b_hat is not None:
+                    b_hat[start:stop, t] = self.b_head(h)[:, 0]
+        return y_hat, b_hat
+
     def unroll(
         self, h0: th.Tensor, c0: th.Tensor, actions: th.Tensor
     ) -> tuple[th.Tensor, th.Tensor]:
@@ -251,8 +300,9 @@ class GCGPolicy(BasePolicy):
         """Planning objective of candidates (B, K, H, A) from encodings (B, U): (B, K)."""
         model = self.model if model is None else model
         batch, k = candidates.shape[:2]
-        h0, c0 = (s.repeat_interleave(k, dim=0) for s in state)
-        y_hat, b_hat = model.unroll(h0, c0, candidates.reshape(batch * k, *candidates.shape[2:]))
+        h0, c0 = state if batch == 1 else (s.repeat_interleave(k, dim=0) for s in state)
+        flat = candidates.reshape(batch * k, *candidates.shape[2:])
+        y_hat, b_hat = model.rollout(h0, c0, flat, values=self.objective != "collision")
         if self.objective == "value":
             score = b_hat[:, -1]
         else:

@@ -39,6 +39,10 @@ def test_demo_runs_and_saves_a_picture(tmp_path):
             str(ROOT / "examples" / "demo.py"),
             "--episodes",
             "1",
+            "--train-steps",
+            "60",
+            "--num-samples",
+            "8",
             "--out",
             str(tmp_path),
         ],
@@ -49,4 +53,6 @@ def test_demo_runs_and_saves_a_picture(tmp_path):
     )
     assert result.returncode == 0, result.stderr
     assert "mean distance before collision" in result.stdout
-    assert (tmp_path / "hallway.png").stat().st_size > 1000
+    assert "GCG:" in result.stdout and "random:" in result.stdout
+    for name in ("hallway.png", "results.png"):
+        assert (tmp_path / name).stat().st_size > 1000

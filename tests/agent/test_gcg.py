@@ -231,3 +231,29 @@ def test_bad_arguments_are_clear_errors(kwargs, fragment):
 
 def test_policy_class_is_exposed():
     assert GCG.policy_aliases["CnnPolicy"] is GCGPolicy
+
+
+@pytest.mark.parametrize("env_id", ["GCGHallway-v0", "GCGHallwayDiscrete-v0"])
+def test_planning_rollout_equals_the_training_unroll(env_id):
+    """The chunked inference path gives the same outputs as nn.LSTM's unroll."""
+    env = gym.make(env_id)
+    net = tiny(env).policy.model
+    th.manual_seed(0)
+    actions = (
+        th.randint(0, 3, (300, 16, 1)).float()
+        if env_id.endswith("Discrete-v0")
+        else th.rand(300, 16, 1) * 2 - 1
+    )
+    h0, c0 = th.randn(1, 64), th.randn(1, 64)
+    with th.no_grad():
+        y_ref, b_ref = net.unroll(h0.expand(300, 64), c0.expand(300, 64), actions)
+    for chunk in (1024, 128, 7):
+        y, b = net.rollout(h0, c0, actions, chunk=chunk)
+        th.testing.assert_close(y, y_ref, atol=1e-5, rtol=1e-5)
+        th.testing.assert_close(b, b_ref, atol=1e-5, rtol=1e-5)
+    hs, cs = th.randn(300, 64), th.randn(300, 64)
+    with th.no_grad():
+        y_ref, _ = net.unroll(hs, cs, actions)
+    y, b = net.rollout(hs, cs, actions, values=False, chunk=64)
+    th.testing.assert_close(y, y_ref, atol=1e-5, rtol=1e-5)
+    assert b is None

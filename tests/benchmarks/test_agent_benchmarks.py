@@ -1,0 +1,57 @@
+"""The agent benchmarks run end to end on tiny budgets (their numbers are not checked here)."""
+
+from __future__ import annotations
+
+import json
+
+from benchmarks import learn_gcg, planner_latency
+
+
+def test_planner_latency_reports_ms_flops_and_peak(tmp_path, capsys):
+    out = tmp_path / "latency.json"
+    result = planner_latency.main(
+        [
+            "--num-samples",
+            "64",
+            "--horizon",
+            "4",
+            "--repeats",
+            "2",
+            "--threads",
+            "1",
+            "--json",
+            str(out),
+        ]
+    )
+    assert result["plan_ms_median"] > 0 and result["matmul_peak_gflops"] > 0
+    assert 0 < result["fraction_of_peak"] < 1.5
+    # 64 sequences x 4 steps x 2 x (action net 16 + 256 + LSTM 80 x 256 + head 64 x 32 + 32)
+    expected = 2 * 64 * 4 * (16 + 256 + 80 * 256 + 64 * 32 + 32) / 1e9
+    assert result["plan_gflop"] > expected  # plus the encoder
+    assert json.loads(out.read_text())["num_samples"] == 64
+    assert "| 64 | 4 |" in capsys.readouterr().out
+
+
+def test_learn_gcg_writes_results_and_a_curve(tmp_path):
+    learn_gcg.main(
+        [
+            "--seeds",
+            "0",
+            "--steps",
+            "120",
+            "--eval-every",
+            "60",
+            "--eval-episodes",
+            "1",
+            "--num-samples",
+            "8",
+            "--learning-starts",
+            "40",
+            "--out",
+            str(tmp_path),
+        ]
+    )
+    result = json.loads((tmp_path / "seed_0.json").read_text())
+    assert [p["env_steps"] for p in result["curve"]] == [60, 120]
+    assert all(p["mean_distance"] > 0 for p in result["curve"])
+    assert (tmp_path / "learning_curve.png").stat().st_size > 1000
