@@ -92,12 +92,20 @@ def run_seed(args: argparse.Namespace, seed: int) -> dict[str, Any]:
         gradient_steps=args.gradient_steps,
         batch_size=args.batch_size,
         learning_rate=args.learning_rate,
+        planner=args.planner,
+        planner_kwargs=(
+            {"iterations": args.cem_iterations, "elites": args.cem_elites}
+            if args.planner == "cem"
+            else None
+        ),
         seed=seed,
         device="cpu",
     )
     callback = DistanceEval(args.env, args.eval_every, args.eval_episodes, seed)
     start = time.perf_counter()
     model.learn(args.steps, callback=callback)
+    if args.save:
+        model.save(args.out / f"model_seed_{seed}")
     return {
         "seed": seed,
         "env": args.env,
@@ -156,6 +164,10 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--batch-size", type=int, default=32)
     parser.add_argument("--learning-rate", type=float, default=1e-4)
     parser.add_argument("--learning-starts", type=int, default=1000)
+    parser.add_argument("--planner", default="random_shooting", choices=["random_shooting", "cem"])
+    parser.add_argument("--cem-iterations", type=int, default=3)
+    parser.add_argument("--cem-elites", type=int, default=16)
+    parser.add_argument("--save", action="store_true", help="also save each seed's model")
     parser.add_argument("--threads", type=int, default=1, help="torch threads per run")
     parser.add_argument("--out", type=Path, default=Path("results/learn_gcg"))
     parser.add_argument("--plot", type=Path, help="only redraw the curve of this folder")
