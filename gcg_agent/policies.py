@@ -250,9 +250,10 @@ class GCGPolicy(BasePolicy):
         if self.model_target is not None:
             self.model_target.load_state_dict(self.model.state_dict())
             self.model_target.train(False)
-        self.optimizer = self.optimizer_class(
-            self.model.parameters(), lr=lr_schedule(1), **self.optimizer_kwargs
-        )
+        kwargs = dict(self.optimizer_kwargs)
+        if self.optimizer_class is th.optim.Adam:
+            kwargs.setdefault("foreach", True)  # one kernel per op for all tensors: faster on CPU
+        self.optimizer = self.optimizer_class(self.model.parameters(), lr=lr_schedule(1), **kwargs)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
