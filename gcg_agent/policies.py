@@ -11,6 +11,7 @@ planner; ``predict`` plans K action sequences and returns the first action of th
 
 from __future__ import annotations
 
+import zlib
 from typing import Any
 
 import numpy as np
@@ -324,10 +325,17 @@ class GCGPolicy(BasePolicy):
         return score
 
     # ---- planning ----------------------------------------------------------------------------
-    def generator(self, deterministic: bool) -> th.Generator:
-        """The planner's random source: fixed-seed when deterministic, else a running stream."""
+    def generator(self, deterministic: bool, obs: th.Tensor | None = None) -> th.Generator:
+        """The planner's random source.
+
+        Deterministic: a generator seeded by ``planner_seed`` and the bytes of one observation
+        ``obs``, so the same observation always gets the same candidate sequences while
+        different observations get different ones (a fixed candidate set would be a fixed,
+        poorer motion library). Otherwise a running stream (see :meth:`reseed`).
+        """
         if deterministic:
-            return th.Generator(device=self.device).manual_seed(self.planner_seed)
+            digest = 0 if obs is None else zlib.crc32(obs.detach().cpu().numpy().tobytes())
+            return th.Generator(device=self.device).manual_seed(self.planner_seed * 2**32 + digest)
         if self._generator is None:
             self._generator = th.Generator(device=self.device).manual_seed(self.planner_seed + 1)
         return self._generator
@@ -340,16 +348,36 @@ class GCGPolicy(BasePolicy):
     def plan(
         self, obs: PyTorchObs, deterministic: bool = True, warm_start: th.Tensor | None = None
     ) -> tuple[th.Tensor, th.Tensor | None]:
-        """Best action sequences (B, H, A) in the model's action format, and the planner state."""
+        """Best action sequences (B, H, A) in the model's action format, and the planner state.
+
+        Deterministic planning treats each observation on its own (its own seeded generator), so
+        an observation's plan does not depend on the others in the batch.
+        """
         state = self.encode(obs)
         batch = state[0].shape[0]
-        return self.planner.plan(
-            lambda c: self.score_sequences(state, c),
-            batch,
-            self.generator(deterministic),
-            self.device,
-            warm_start,
-        )
+        if not deterministic or batch == 1:
+            first = obs[0] if deterministic else None
+            return self.planner.plan(
+                lambda c: self.score_sequences(state, c),
+                batch,
+                self.generator(deterministic, first),
+                self.device,
+                warm_start,
+            )
+        plans, states = [], []
+        for row in range(batch):
+            row_state = (state[0][row : row + 1], state[1][row : row + 1])
+            best, new_state = self.planner.plan(
+                lambda c, s=row_state: self.score_sequences(s, c),
+                1,
+                self.generator(True, obs[row]),
+                self.device,
+                None if warm_start is None else warm_start[row : row + 1],
+            )
+            plans.append(best)
+            states.append(new_state)
+        merged = None if states[0] is None else th.cat(states)
+        return th.cat(plans), merged
 
     def _predict(self, observation: PyTorchObs, deterministic: bool = True) -> th.Tensor:
         best, _ = self.plan(observation, deterministic)
