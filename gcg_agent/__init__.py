@@ -7,6 +7,15 @@ model.learn(50_000)
 
 from __future__ import annotations
 
+try:
+    import stable_baselines3  # noqa: F401
+    import torch  # noqa: F401
+except ImportError as error:  # pragma: no cover - depends on the installation
+    raise ImportError(
+        f"gcg_agent needs torch and stable-baselines3 ({error}); install them with "
+        "pip install torch==2.13.0 'gcg-nav[agent]' (any torch >= 2.3 works)"
+    ) from error
+
 from gcg_agent.buffers import SequenceReplayBuffer, SequenceSamples
 from gcg_agent.gcg import GCG, PRESETS, PiecewiseSchedule
 from gcg_agent.planners import CEM, RandomShooting
