@@ -11,7 +11,6 @@ planner; ``predict`` plans K action sequences and returns the first action of th
 
 from __future__ import annotations
 
-import zlib
 from typing import Any
 
 import numpy as np
@@ -325,17 +324,11 @@ class GCGPolicy(BasePolicy):
         return score
 
     # ---- planning ----------------------------------------------------------------------------
-    def generator(self, deterministic: bool, obs: th.Tensor | None = None) -> th.Generator:
-        """The planner's random source.
-
-        Deterministic: a generator seeded by ``planner_seed`` and the bytes of one observation
-        ``obs``, so the same observation always gets the same candidate sequences while
-        different observations get different ones (a fixed candidate set would be a fixed,
-        poorer motion library). Otherwise a running stream (see :meth:`reseed`).
-        """
+    def generator(self, deterministic: bool) -> th.Generator:
+        """The planner's random source: a fresh generator seeded with ``planner_seed`` when
+        deterministic (one per observation), else a running stream (see :meth:`reseed`)."""
         if deterministic:
-            digest = 0 if obs is None else zlib.crc32(obs.detach().cpu().numpy().tobytes())
-            return th.Generator(device=self.device).manual_seed(self.planner_seed * 2**32 + digest)
+            return th.Generator(device=self.device).manual_seed(self.planner_seed)
         if self._generator is None:
             self._generator = th.Generator(device=self.device).manual_seed(self.planner_seed + 1)
         return self._generator
@@ -356,11 +349,10 @@ class GCGPolicy(BasePolicy):
         state = self.encode(obs)
         batch = state[0].shape[0]
         if not deterministic or batch == 1:
-            first = obs[0] if deterministic else None
             return self.planner.plan(
                 lambda c: self.score_sequences(state, c),
                 batch,
-                self.generator(deterministic, first),
+                self.generator(deterministic),
                 self.device,
                 warm_start,
             )
@@ -370,7 +362,7 @@ class GCGPolicy(BasePolicy):
             best, new_state = self.planner.plan(
                 lambda c, s=row_state: self.score_sequences(s, c),
                 1,
-                self.generator(True, obs[row]),
+                self.generator(True),
                 self.device,
                 None if warm_start is None else warm_start[row : row + 1],
             )

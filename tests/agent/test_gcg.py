@@ -260,14 +260,12 @@ def test_planning_rollout_equals_the_training_unroll(env_id):
 
 
 def test_deterministic_plan_is_per_observation():
-    """Batched deterministic predictions equal one-by-one ones; observations seed the samples."""
+    """Batched deterministic predictions equal one-by-one ones, whatever the row."""
     venv = make_vec_env("GCGHallway-v0", n_envs=3, seed=0)
     model = tiny(venv, num_samples=32)
     obs = venv.reset()
     batched, _ = model.predict(obs, deterministic=True)
     single = np.stack([model.predict(o[None], deterministic=True)[0][0] for o in obs])
     np.testing.assert_array_equal(batched, single)
-    policy = model.policy
-    a, b = (policy.obs_to_tensor(o[None])[0][0] for o in obs[:2])
-    draw = [th.rand(4, generator=policy.generator(True, x)) for x in (a, a, b)]
-    assert th.equal(draw[0], draw[1]) and not th.equal(draw[0], draw[2])
+    repeated, _ = model.predict(np.stack([obs[1]] * 3), deterministic=True)
+    np.testing.assert_array_equal(repeated, np.stack([single[1]] * 3))
