@@ -139,8 +139,11 @@ class SequenceReplayBuffer(ReplayBuffer):
         self.terminated = np.zeros((n, e), dtype=bool)
         self.ends = np.zeros((n, e), dtype=bool)
         self.age = np.zeros((n, e), dtype=np.int64)  # steps since the episode's first obs
-        self.final_observations: dict[tuple[int, int], np.ndarray] = {}  # at truncations
-        self.start_stacks: dict[tuple[int, int], np.ndarray] = {}  # starts not first-repeated
+        # Sparse full observations, keyed by position then env, so that overwriting a position
+        # drops its entries in O(1): next observations at truncations, and episode-start stacks
+        # that are not the first frame repeated.
+        self.final_observations: dict[int, dict[int, np.ndarray]] = {}
+        self.start_stacks: dict[int, dict[int, np.ndarray]] = {}
         self._episode_age = np.zeros(e, dtype=np.int64)
         self._previous_obs: np.ndarray | None = None
         # SB3's ReplayBuffer API exposes these; they alias the arrays above.
@@ -185,9 +188,8 @@ class SequenceReplayBuffer(ReplayBuffer):
         obs = np.asarray(obs).reshape((self.n_envs, *self.obs_shape))
         labels = self._labels(infos)
         pos = self.pos
-        for key in [k for k in (*self.final_observations, *self.start_stacks) if k[0] == pos]:
-            self.final_observations.pop(key, None)
-            self.start_stacks.pop(key, None)
+        self.final_observations.pop(pos, None)
+        self.start_stacks.pop(pos, None)
         ages = self._episode_age
         if self.dedup:
             c = self.frame_channels
@@ -206,7 +208,7 @@ class SequenceReplayBuffer(ReplayBuffer):
                     np.array_equal(obs[env, j * c : (j + 1) * c], obs[env, -c:])
                     for j in range(self.n_frames - 1)
                 ):
-                    self.start_stacks[(pos, env)] = obs[env].copy()
+                    self.start_stacks.setdefault(pos, {})[env] = obs[env].copy()
             self.observations[pos] = obs[:, -c:]
             self._previous_obs = obs.copy()
         else:
@@ -223,7 +225,7 @@ class SequenceReplayBuffer(ReplayBuffer):
         self.age[pos] = ages
         next_obs = np.asarray(next_obs).reshape((self.n_envs, *self.obs_shape))
         for env in np.flatnonzero(done & timeout):
-            self.final_observations[(pos, int(env))] = next_obs[env].copy()
+            self.final_observations.setdefault(pos, {})[int(env)] = next_obs[env].copy()
         self._episode_age = np.where(done, 0, ages + 1)
         self.pos += 1
         if self.pos == self.buffer_size:
@@ -243,10 +245,11 @@ class SequenceReplayBuffer(ReplayBuffer):
         stacked = frames.reshape((len(t), k * c, *frames.shape[3:]))
         if self.start_stacks:
             for i in np.flatnonzero(age < k - 1):
-                start = (int(t[i] - age[i]) % self.buffer_size, int(env[i]))
-                if start in self.start_stacks:  # the episode began with a non-repeated stack
+                start = int(t[i] - age[i]) % self.buffer_size
+                first = self.start_stacks.get(start, {}).get(int(env[i]))
+                if first is not None:  # the episode began with a non-repeated stack
                     old = (k - 1 - int(age[i])) * c
-                    stacked[i, :old] = self.start_stacks[start][c * int(age[i]) : c * (k - 1)]
+                    stacked[i, :old] = first[c * int(age[i]) : c * (k - 1)]
         return stacked
 
     def _valid_count(self) -> tuple[int, int]:
@@ -302,11 +305,12 @@ class SequenceReplayBuffer(ReplayBuffer):
         # Rewards stop at episode ends only: a collision in lifelong mode does not end returns.
         before_end = (np.cumsum(ends, axis=1) - ends) > 0
         rewards = np.where(before_end, 0.0, self.rewards[steps, e])
-        data = [self._observations(t, env), actions, labels, masks, rewards]
-        tensors = [self.to_torch(np.asarray(x)) for x in data]
-        tensors[0] = th.as_tensor(data[0], device=self.device)  # keep uint8 images as they are
-        for i in (1, 2, 3, 4):
-            tensors[i] = tensors[i].float()
+        # Observations keep their stored dtype (uint8 images); the rest become float32.
+        tensors = [th.as_tensor(self._observations(t, env), device=self.device)]
+        tensors += [
+            self.to_torch(np.asarray(x, dtype=np.float32))
+            for x in (actions, labels, masks, rewards)
+        ]
         boot: list[th.Tensor | None] = [None, None, None, None]
         if self.bootstrap_steps:
             boot = self._bootstrap(t, env, steps)
@@ -328,7 +332,7 @@ class SequenceReplayBuffer(ReplayBuffer):
         observations = self._observations(boot_t, env)
         known = np.ones(len(t), dtype=np.float32)
         for i in np.flatnonzero(has_end & ~terminated):  # truncated: the stored final obs
-            final = self.final_observations.get((int(end_pos[i]), int(env[i])))
+            final = self.final_observations.get(int(end_pos[i]), {}).get(int(env[i]))
             if final is None:  # cut by cut_episodes(): no next observation
                 known[i] = 0.0
             else:
