@@ -28,20 +28,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 
 import gcg_envs
 from gcg_agent import GCG
-
-
-def evaluate_distance(model: GCG, env: gym.Env, episodes: int, seed: int) -> list[float]:
-    """Metres driven per deterministic episode (to the first collision or the step cap)."""
-    distances = []
-    for episode in range(episodes):
-        obs, info = env.reset(seed=seed + episode)
-        done = False
-        while not done:
-            action, _ = model.predict(obs, deterministic=True)
-            obs, _, terminated, truncated, info = env.step(action)
-            done = terminated or truncated
-        distances.append(float(info["distance"]))
-    return distances
+from gcg_envs.evaluation import evaluate_distance
 
 
 class DistanceEval(BaseCallback):
@@ -60,7 +47,10 @@ class DistanceEval(BaseCallback):
         if self.num_timesteps % self.every == 0:
             begin = time.perf_counter()
             distances = evaluate_distance(
-                self.model, self.eval_env, self.episodes, seed=10_000 + 100 * self.seed
+                self.eval_env,
+                lambda obs: self.model.predict(obs, deterministic=True)[0],
+                self.episodes,
+                seed=10_000 + 100 * self.seed,
             )
             point = {
                 "env_steps": self.num_timesteps,

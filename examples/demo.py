@@ -18,16 +18,14 @@ from __future__ import annotations
 import argparse
 import os
 import time
-from collections.abc import Callable
 from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 
 import gcg_envs
+from gcg_envs.evaluation import evaluate_distance
 from gcg_envs.raycast import CameraRenderer
-
-Policy = Callable[[np.ndarray], np.ndarray]
 
 
 def open_space_policy(
@@ -51,19 +49,6 @@ def open_space_policy(
     offset = (width / 2 - 0.5 - np.arange(width)) / (width / 2)  # +1 far left, -1 far right
     target = int(np.argmin(nearness + centre_bias * np.abs(offset)))
     return np.array([np.clip(gain * offset[target], -1.0, 1.0)], dtype=np.float32)
-
-
-def evaluate(env: gym.Env, policy: Policy, episodes: int, seed: int) -> list[float]:
-    """Metres driven per episode (each ends at a collision or the 1000-step cap)."""
-    distances = []
-    for episode in range(episodes):
-        obs, info = env.reset(seed=seed + episode)
-        done = False
-        while not done:
-            obs, _, terminated, truncated, info = env.step(policy(obs))
-            done = terminated or truncated
-        distances.append(info["distance"])
-    return distances
 
 
 def save_picture(path: Path, seed: int) -> None:
@@ -177,7 +162,7 @@ def main(argv: list[str] | None = None) -> None:
         ("GCG", gcg_policy),
     ):
         start = time.perf_counter()
-        results[name] = evaluate(env, policy, args.episodes, seed=1000 + args.seed)
+        results[name] = evaluate_distance(env, policy, args.episodes, seed=1000 + args.seed)
         print(
             f"  {name:>9}: {np.mean(results[name]):6.1f} m mean distance before collision "
             f"(per episode: {', '.join(f'{d:.0f}' for d in results[name])}) "

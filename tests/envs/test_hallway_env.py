@@ -255,3 +255,11 @@ def test_render_human_headless():
 def test_bad_render_mode():
     with pytest.raises(ValueError, match="render_mode 'rgb'"):
         gcg_envs.hallway2d.HallwayEnv(render_mode="rgb")
+
+
+def test_evaluate_distance_reports_metres_per_episode():
+    from gcg_envs.evaluation import evaluate_distance
+
+    env = make("GCGHallwayEmpty-v0", max_episode_steps=10)
+    distances = evaluate_distance(env, lambda obs: np.zeros(1, np.float32), episodes=3, seed=0)
+    assert distances == pytest.approx([5.0, 5.0, 5.0])  # 10 steps x 0.5 m, truncated
