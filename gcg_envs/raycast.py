@@ -177,11 +177,12 @@ class RayCaster:
     def __init__(self, layout: Layout, angles: np.ndarray, max_range: float) -> None:
         self.max_range = float(max_range)
         self._local = np.ascontiguousarray(np.stack([np.cos(angles), np.sin(angles)], axis=1))
+        self._wall_source: np.ndarray | None = None  # the walls the cached P, E came from
         self.set_layout(layout)
 
     def set_layout(self, layout: Layout) -> None:
         """Cast against ``layout`` from now on."""
-        if getattr(self, "_wall_source", None) is not layout.walls:
+        if self._wall_source is not layout.walls:
             walls = layout.walls
             self._wall_source = walls
             self._walls = np.ascontiguousarray(  # (n, 4): P, E
