@@ -1,0 +1,116 @@
+"""Where gcg-bench runs execute: a local process pool or Ray tasks.
+
+Both backends run :func:`benchmarks.runner.run_task` in a fresh worker process with the same
+torch thread count, so a seed gives the same result whichever ran it. Workers report progress
+through a queue (``put((name, steps, total))``); the caller drains it with ``on_progress``.
+
+Ray (``pip install "gcg-nav[ray]"``) is for users who outgrow one machine: ``address=None``
+starts a local Ray instance, ``address="auto"`` or ``"ray://host:10001"`` joins a cluster. Every
+node must have gcg-nav installed and see ``--out`` (the runs write their checkpoints and results
+there).
+"""
+
+from __future__ import annotations
+
+import multiprocessing as mp
+import queue as queue_module
+import traceback
+from collections.abc import Callable
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from typing import Any
+
+from benchmarks.runner import RunTask, run_task
+
+__all__ = ["BACKENDS", "run_local", "run_ray"]
+
+ProgressFn = Callable[[str, int, int], None]
+DoneFn = Callable[[RunTask, dict[str, Any]], None]
+
+
+def _drain(progress_queue: Any, on_progress: ProgressFn) -> None:
+    while True:
+        try:
+            name, steps, total = progress_queue.get_nowait()
+        except queue_module.Empty:
+            return
+        on_progress(name, steps, total)
+
+
+def _failure(task: RunTask, error: BaseException) -> dict[str, Any]:
+    text = "".join(traceback.format_exception(type(error), error, error.__traceback__))
+    return {"name": task.name, "status": "failed", "error": text}
+
+
+def run_local(
+    tasks: list[RunTask], workers: int, on_progress: ProgressFn, on_done: DoneFn, **_: Any
+) -> list[dict[str, Any]]:
+    """Run ``tasks`` in a pool of ``workers`` spawned processes; a failed run is reported and the
+    others go on."""
+    context = mp.get_context("spawn")
+    outcomes: list[dict[str, Any]] = []
+    with context.Manager() as manager, ProcessPoolExecutor(workers, mp_context=context) as pool:
+        progress_queue = manager.Queue()
+        pending = {pool.submit(run_task, task, progress_queue): task for task in tasks}
+        try:
+            while pending:
+                done, _ = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
+                _drain(progress_queue, on_progress)
+                for future in done:
+                    task = pending.pop(future)
+                    try:
+                        outcome = future.result()
+                    except Exception as error:  # report it, let the other runs finish
+                        outcome = _failure(task, error)
+                    outcomes.append(outcome)
+                    on_done(task, outcome)
+        except KeyboardInterrupt:
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
+    return outcomes
+
+
+def run_ray(
+    tasks: list[RunTask],
+    workers: int,
+    on_progress: ProgressFn,
+    on_done: DoneFn,
+    address: str | None = None,
+) -> list[dict[str, Any]]:
+    """Run ``tasks`` as Ray tasks of one CPU each (a local instance of ``workers`` CPUs when
+    ``address`` is None)."""
+    try:
+        import ray
+        from ray.util.queue import Queue
+    except ImportError as error:
+        raise ImportError(
+            'the ray backend needs Ray: pip install "gcg-nav[ray]" (or pip install ray)'
+        ) from error
+    started_here = not ray.is_initialized()
+    if started_here:
+        if address is None:
+            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+        else:
+            ray.init(address=address, log_to_driver=False)
+    try:
+        progress_queue = Queue()
+        remote = ray.remote(num_cpus=1, max_retries=0)(run_task)
+        pending = {remote.remote(task, progress_queue): task for task in tasks}
+        outcomes: list[dict[str, Any]] = []
+        while pending:
+            done, _ = ray.wait(list(pending), num_returns=1, timeout=0.5)
+            _drain(progress_queue, on_progress)
+            for ref in done:
+                task = pending.pop(ref)
+                try:
+                    outcome = ray.get(ref)
+                except Exception as error:  # ray.exceptions.RayTaskError wraps the cause
+                    outcome = _failure(task, error)
+                outcomes.append(outcome)
+                on_done(task, outcome)
+        return outcomes
+    finally:
+        if started_here:
+            ray.shutdown()
+
+
+BACKENDS: dict[str, Callable[..., list[dict[str, Any]]]] = {"local": run_local, "ray": run_ray}

@@ -1,0 +1,20 @@
+# SB3 DQN with 5-step returns (n_steps = 5 is fixed by the algorithm name), otherwise the same
+# image settings as dqn.yml: rl-baselines3-zoo's Atari settings (lr 1e-4, batch 32, train every
+# 4 steps, target update 1000, final epsilon 0.01) scaled to a 50k-step budget: learning starts
+# after 1000 steps (zoo: 100k) and epsilon decays over the first 20% (10k steps).
+# Runner keys: policy, n_envs. Every other key is a DQN constructor argument.
+default:
+  policy: CnnPolicy
+  n_envs: 1
+  learning_rate: 1.0e-4
+  buffer_size: 50000
+  learning_starts: 1000
+  batch_size: 32
+  train_freq: 4
+  gradient_steps: 1
+  target_update_interval: 1000
+  exploration_fraction: 0.2
+  exploration_final_eps: 0.01
+  optimize_memory_usage: false
+GCGHallwayDiscrete-v0: {}
+highway-fast-v0: {}

@@ -1,0 +1,176 @@
+"""What gcg-bench can run: the algorithms, the envs, and which algorithm runs on which env.
+
+An algorithm is a class plus fixed settings (a GCG preset, DQN's ``n_steps``); its tunable
+hyperparameters live in ``benchmarks/hyperparams/<algo>.yml``. An env is a Gymnasium id plus
+the ``gym.make`` keyword arguments, the info key of its collision label and the info key of the
+speed at a collision. Every env's info reports ``distance`` (metres driven this episode): our
+hallways do so themselves, highway-env through :class:`DistanceInfo`.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium as gym
+from gymnasium import spaces
+
+__all__ = ["ALGOS", "ENVS", "AlgoSpec", "DistanceInfo", "EnvSpec", "check_supported", "make_env"]
+
+
+@dataclass(frozen=True)
+class AlgoSpec:
+    """One algorithm of the benchmark.
+
+    :param name: the name on the command line.
+    :param cls: ``"module:Class"`` of the SB3-style algorithm.
+    :param fixed: constructor arguments that define it (not tunable per env).
+    :param actions: the action kinds it supports, ``"discrete"`` and/or ``"continuous"``.
+    :param collision_key_arg: name of the constructor argument that takes the env's collision
+        info key (GCG learns from it), or None.
+    :param description: one line for ``gcg-bench list``.
+    """
+
+    name: str
+    cls: str
+    fixed: dict[str, Any]
+    actions: frozenset[str]
+    collision_key_arg: str | None = None
+    description: str = ""
+
+    def load_class(self) -> type:
+        module, _, name = self.cls.partition(":")
+        return getattr(importlib.import_module(module), name)
+
+
+@dataclass(frozen=True)
+class EnvSpec:
+    """One env of the benchmark.
+
+    :param env_id: the Gymnasium id.
+    :param module: the module whose import registers the id.
+    :param actions: ``"discrete"`` or ``"continuous"``.
+    :param collision_key: info key of the collision flag.
+    :param speed_key: info key of the speed [m/s] at a collision.
+    :param make_kwargs: extra ``gym.make`` arguments (e.g. highway-env's config).
+    :param wrappers: applied in order after ``gym.make``.
+    """
+
+    env_id: str
+    module: str
+    actions: str
+    collision_key: str = "collision"
+    speed_key: str = "collision_speed"
+    make_kwargs: dict[str, Any] = field(default_factory=dict)
+    wrappers: tuple[Callable[[gym.Env], gym.Env], ...] = ()
+
+
+class DistanceInfo(gym.Wrapper):
+    """Adds ``info["distance"]``, metres driven this episode, from ``info["speed"]`` [m/s].
+
+    For highway-env, whose info has the speed but not the distance: each step lasts
+    ``1 / config["policy_frequency"]`` seconds.
+    """
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        self.dt = 1.0 / float(env.unwrapped.config["policy_frequency"])  # [s]
+        self.distance = 0.0  # [m]
+
+    def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
+        obs, info = self.env.reset(**kwargs)
+        self.distance = 0.0
+        return obs, {**info, "distance": 0.0}
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        self.distance += abs(float(info["speed"])) * self.dt
+        return obs, reward, terminated, truncated, {**info, "distance": self.distance}
+
+
+_GCG = "gcg_agent:GCG"
+_BOTH = frozenset({"discrete", "continuous"})
+
+ALGOS: dict[str, AlgoSpec] = {
+    spec.name: spec
+    for spec in (
+        AlgoSpec("gcg", _GCG, {"preset": "collision"}, _BOTH, "collision_key",
+                 "GCG, collision preset (H = 16, no bootstrap): the paper's approach"),
+        AlgoSpec("gcg-double-q", _GCG, {"preset": "double_q"}, _BOTH, "collision_key",
+                 "GCG, double_q preset (H = 1, value, target net): double Q-learning"),
+        AlgoSpec("gcg-nstep", _GCG, {"preset": "nstep_double_q"}, _BOTH, "collision_key",
+                 "GCG, nstep_double_q preset (N = 5): 5-step double Q-learning"),
+        AlgoSpec("dqn", "stable_baselines3:DQN", {}, frozenset({"discrete"}), None,
+                 "SB3 DQN (double Q off, 1-step)"),
+        AlgoSpec("dqn-nstep", "stable_baselines3:DQN", {"n_steps": 5}, frozenset({"discrete"}),
+                 None, "SB3 DQN with 5-step returns"),
+        AlgoSpec("ppo", "stable_baselines3:PPO", {}, _BOTH, None, "SB3 PPO"),
+    )
+}  # fmt: skip
+
+ENVS: dict[str, EnvSpec] = {
+    spec.env_id: spec
+    for spec in (
+        EnvSpec("GCGHallwayDiscrete-v0", "gcg_envs", "discrete"),
+        EnvSpec("GCGHallway-v0", "gcg_envs", "continuous"),
+        EnvSpec(
+            "highway-fast-v0",
+            "highway_env",
+            "discrete",
+            collision_key="crashed",
+            speed_key="speed",
+            make_kwargs={
+                "config": {
+                    "observation": {
+                        "type": "GrayscaleObservation",
+                        "observation_shape": (64, 36),
+                        "stack_size": 4,
+                        "weights": [0.2989, 0.5870, 0.1140],
+                        "scaling": 1.75,
+                    }
+                }
+            },
+            wrappers=(DistanceInfo,),
+        ),
+    )
+}
+
+
+def check_supported(algos: list[str], envs: list[str]) -> None:
+    """Raise ``ValueError`` before any run starts for an unknown name or an unsupported pair."""
+    for name in algos:
+        if name not in ALGOS:
+            raise ValueError(f"algorithm {name!r} is not known: choose from {sorted(ALGOS)}")
+    for env_id in envs:
+        if env_id not in ENVS:
+            raise ValueError(f"env {env_id!r} is not known: choose from {sorted(ENVS)}")
+    bad = [(a, e) for a in algos for e in envs if ENVS[e].actions not in ALGOS[a].actions]
+    if bad:
+        lines = []
+        for algo, env_id in bad:
+            ok = sorted(e for e, spec in ENVS.items() if spec.actions in ALGOS[algo].actions)
+            lines.append(
+                f"{algo} cannot run on {env_id} ({ENVS[env_id].actions} actions; {algo} "
+                f"supports {'/'.join(sorted(ALGOS[algo].actions))} actions, envs: {ok})"
+            )
+        raise ValueError("; ".join(lines))
+
+
+def make_env(env_id: str, max_episode_steps: int | None = None) -> gym.Env:
+    """``gym.make`` of a benchmark env with its settings and wrappers.
+
+    :param max_episode_steps: overrides the id's step cap (evaluation uses 1000).
+    """
+    spec = ENVS[env_id]
+    importlib.import_module(spec.module)
+    kwargs: dict[str, Any] = dict(spec.make_kwargs)
+    if max_episode_steps is not None:
+        kwargs["max_episode_steps"] = max_episode_steps
+    env = gym.make(env_id, **kwargs)
+    for wrapper in spec.wrappers:
+        env = wrapper(env)
+    if spec.actions == "discrete" and not isinstance(env.action_space, spaces.Discrete):
+        raise TypeError(f"{env_id} was registered as discrete but has {env.action_space}")
+    return env

@@ -1,0 +1,344 @@
+"""Markdown report of gcg-bench results: learning curves, final scores and training collisions.
+
+``write_report(root, results)`` writes ``root/report.md`` with ``learning_curves.png`` and
+``training_collisions.png`` next to it. Scores are each run's eval distance before collision at
+the last eval point its seeds share; aggregates follow rliable (IQM, stratified percentile
+bootstrap, probability of improvement), see :mod:`benchmarks.stats`.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections import defaultdict
+from collections.abc import Callable, Iterable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import IO, Any
+
+import numpy as np
+
+from benchmarks.stats import (
+    bootstrap_ci,
+    iqm,
+    probability_of_improvement,
+    probability_of_improvement_ci,
+)
+
+CURVES_PNG = "learning_curves.png"
+COLLISIONS_PNG = "training_collisions.png"
+
+
+@dataclass
+class Group:
+    """The runs (one per seed) of one algo on one env, with their curves aligned."""
+
+    env: str
+    algo: str
+    runs: list[dict[str, Any]]  # sorted by seed
+    steps: np.ndarray  # eval env steps present in every seed's curve
+    curve: np.ndarray  # mean_distance, shape (seeds, len(steps))
+    dropped: list[int]  # eval env steps missing from some seed's curve (left out)
+
+    @property
+    def final(self) -> np.ndarray:
+        """Per-seed score at the last shared eval point (empty if the seeds share none)."""
+        return self.curve[:, -1] if self.steps.size else np.empty(0)
+
+
+def group_results(results: Iterable[dict[str, Any]]) -> dict[tuple[str, str], Group]:
+    """Runs grouped by ``(env, algo)`` (sorted), curves aligned on their shared env steps."""
+    by_key: dict[tuple[str, str], list[dict[str, Any]]] = defaultdict(list)
+    for r in results:
+        by_key[(r["env"], r["algo"])].append(r)
+    groups = {}
+    for key in sorted(by_key):
+        runs = sorted(by_key[key], key=lambda r: r["seed"])
+        curves = [{p["env_steps"]: p["mean_distance"] for p in r["curve"]} for r in runs]
+        shared = sorted(set.intersection(*(set(c) for c in curves)))
+        dropped = sorted(set().union(*curves) - set(shared))
+        values = np.array([[c[s] for s in shared] for c in curves], dtype=float)
+        values = values.reshape(len(runs), len(shared))
+        groups[key] = Group(*key, runs, np.array(shared, dtype=int), values, dropped)
+    return groups
+
+
+def write_report(root: Path, results: list[dict[str, Any]], reference_algo: str = "gcg") -> Path:
+    """Write ``root/report.md`` and its two PNGs (each atomically); return the report's path."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    if not results:
+        raise ValueError("no results to report")
+    root = Path(root)
+    root.mkdir(parents=True, exist_ok=True)
+    groups = group_results(results)
+    envs = sorted({env for env, _ in groups})
+    algos = sorted({algo for _, algo in groups}, key=lambda a: (a != reference_algo, a))
+    colors = {algo: f"C{i}" for i, algo in enumerate(algos)}
+
+    _save_figure(root / CURVES_PNG, _plot_curves(groups, envs, algos, colors))
+    _save_figure(root / COLLISIONS_PNG, _plot_collisions(groups, envs, algos, colors))
+    lines = [
+        *_header(results, envs, algos, reference_algo),
+        "## Learning curves",
+        "",
+        f"![Learning curves: IQM across seeds with 95% bootstrap band]({CURVES_PNG})",
+        "",
+        *_tables(groups, envs, algos, reference_algo),
+        "## Training collisions",
+        "",
+        f"![Cumulative training collisions: mean across seeds, range shaded]({COLLISIONS_PNG})",
+        "",
+        *_notes(groups),
+    ]
+    path = root / "report.md"
+    _atomic_write(path, lambda f: f.write("\n".join(lines).encode()))
+    return path
+
+
+# --- markdown ---------------------------------------------------------------------------------
+
+
+def _distinct(values: Iterable[Any]) -> list[Any]:
+    """Distinct values in order of first appearance (unhashable ones compared as JSON)."""
+    seen: dict[str, Any] = {}
+    for v in values:
+        seen.setdefault(json.dumps(v, sort_keys=True, default=str), v)
+    return list(seen.values())
+
+
+def _joined(values: Iterable[Any]) -> str:
+    return " / ".join("n/a" if v is None else str(v) for v in _distinct(values))
+
+
+def _dict_summary(dicts: Iterable[dict[str, Any]], sep: str) -> str:
+    """``key<sep>value`` per key of the dicts, distinct values joined by `` / ``."""
+    dicts = list(dicts)
+    keys = _distinct(k for d in dicts for k in d)
+    return ", ".join(f"{k}{sep}{_joined(d.get(k) for d in dicts)}" for k in keys) or "n/a"
+
+
+def _header(
+    results: list[dict[str, Any]], envs: list[str], algos: list[str], ref: str
+) -> list[str]:
+    lines = ["# gcg-bench report", ""]
+
+    def field(label: str, values: Iterable[Any], fmt: Callable[[Any], str] = str) -> None:
+        vals = _distinct(values)
+        if len(vals) == 1:
+            lines.append(f"- {label}: {fmt(vals[0])}")
+        else:
+            lines.append(f"- {label} ({len(vals)} distinct):")
+            lines.extend(f"  - {fmt(v)}" for v in vals)
+
+    field("Command", (r.get("command") for r in results), lambda c: f"`{c}`")
+    field("Machine", (r.get("machine") for r in results))
+    field("Date", (r.get("date") for r in results))
+    field("Budget", (r.get("steps") for r in results), lambda s: f"{s} env steps per run")
+    lines.append(f"- Settings: {_dict_summary((r.get('settings', {}) for r in results), '=')}")
+    lines.append(f"- Versions: {_dict_summary((r.get('versions', {}) for r in results), ' ')}")
+    total_s = sum(r["wall_clock_s"] for r in results)
+    lines += [
+        f"- Runs: {len(results)} ({len(algos)} algos: {', '.join(algos)}; "
+        f"{len(envs)} envs: {', '.join(envs)})",
+        f"- Wall-clock total: {total_s / 3600:.2f} h (sum over runs)",
+        "",
+        "Score = a run's mean eval distance before collision [m] at the last eval point all its "
+        "seeds share. IQM = interquartile mean across seeds; CIs are 95% percentile bootstrap "
+        f"over seeds (2000 resamples). P({ref} > algo) = probability that a {ref} run scores "
+        "higher than an algo run (Mann–Whitney U / n·m, ties count 1/2).",
+        "",
+    ]
+    return lines
+
+
+_COLUMNS = (
+    "algo",
+    "seeds (n)",
+    "IQM [m]",
+    "mean [m]",
+    "95% CI of IQM [m]",
+    "wall-clock / run [min]",
+    "train collisions (mean)",
+    "collision speed [m/s]",
+)
+
+
+def _fmt_ci(ci: Callable[..., tuple[float, float]], *args: Any, decimals: int = 1) -> str:
+    try:
+        low, high = ci(*args)
+    except ValueError:  # fewer than 2 scores in some task
+        return "n/a"
+    return f"[{low:.{decimals}f}, {high:.{decimals}f}]"
+
+
+def _row(groups: dict[tuple[str, str], Group], envs: list[str], algo: str, ref: str) -> str:
+    """The table row of ``algo`` over ``envs`` (one env, or all for the aggregate); P(ref > algo)
+    over the envs that have both (``—`` for the reference itself or without shared envs)."""
+    tasks = [groups[e, algo] for e in envs if (e, algo) in groups]
+    shared = [e for e in envs if algo != ref and {(e, ref), (e, algo)} <= groups.keys()]
+    pairs = [(groups[e, ref], groups[e, algo]) for e in shared]
+    scores = [g.final for g in tasks]
+    pooled = np.concatenate(scores)
+    runs = [r for g in tasks for r in g.runs]
+    speeds = np.concatenate([np.asarray(r["collision_speeds"], dtype=float) for r in runs])
+    cells = [
+        algo,
+        str(len(runs)) if len(tasks) == 1 else f"{len(runs)} ({len(tasks)} envs)",
+        f"{iqm(pooled):.1f}" if pooled.size else "n/a",
+        f"{pooled.mean():.1f}" if pooled.size else "n/a",
+        _fmt_ci(bootstrap_ci, scores),
+        f"{np.mean([r['wall_clock_s'] for r in runs]) / 60:.1f}",
+        f"{np.mean([r['train_collisions'] for r in runs]):.1f}",
+        f"{speeds.mean():.2f}" if speeds.size else "—",
+    ]
+    x, y = [p[0].final for p in pairs], [p[1].final for p in pairs]
+    if not pairs:
+        cells.append("—")
+    elif any(s.size == 0 for s in (*x, *y)):
+        cells.append("n/a")
+    else:
+        ci = _fmt_ci(probability_of_improvement_ci, x, y, decimals=2)
+        cells.append(f"{probability_of_improvement(x, y):.2f} {ci}")
+    return "| " + " | ".join(cells) + " |"
+
+
+def _table(title: str, rows: list[str], ref: str) -> list[str]:
+    columns = (*_COLUMNS, f"P({ref} > algo) [95% CI]")
+    return [
+        f"### {title}",
+        "",
+        "| " + " | ".join(columns) + " |",
+        "|" + "---|" * len(columns),
+        *rows,
+        "",
+    ]
+
+
+def _tables(
+    groups: dict[tuple[str, str], Group], envs: list[str], algos: list[str], ref: str
+) -> list[str]:
+    lines = ["## Final performance", ""]
+    for env in envs:
+        present = [a for a in algos if (env, a) in groups]
+        rows = [_row(groups, [env], a, ref) for a in present]
+        last = sorted({int(groups[env, a].steps[-1]) for a in present if groups[env, a].steps.size})
+        at = f" (final eval at {' / '.join(map(str, last))} env steps)" if last else ""
+        lines += _table(f"{env}{at}", rows, ref)
+    multi = [a for a in algos if sum((e, a) in groups for e in envs) > 1]
+    if len(envs) > 1 and multi:
+        rows = [_row(groups, envs, a, ref) for a in multi]
+        lines += _table("All envs (stratified bootstrap across envs)", rows, ref)
+        lines += [
+            "IQM and mean pool the raw (unnormalised) scores of all runs of the algo's envs; "
+            f"P({ref} > algo) averages over the envs both were run on.",
+            "",
+        ]
+    return lines
+
+
+def _notes(groups: dict[tuple[str, str], Group]) -> list[str]:
+    notes = [
+        f"- {g.algo} on {g.env}: eval points at env steps {', '.join(map(str, g.dropped))} are "
+        "not in every seed's curve and were dropped (curves aligned on the shared points)."
+        for g in groups.values()
+        if g.dropped
+    ]
+    notes += [
+        f"- {g.algo} on {g.env}: the seeds share no eval point; no score."
+        for g in groups.values()
+        if not g.steps.size
+    ]
+    return ["## Notes", "", *notes, ""] if notes else []
+
+
+# --- plots ------------------------------------------------------------------------------------
+
+
+def _panels(envs: list[str]) -> tuple[Any, list[Any]]:
+    from matplotlib.figure import Figure
+
+    ncols = min(len(envs), 3)
+    nrows = -(-len(envs) // ncols)
+    fig = Figure(figsize=(5.0 * ncols, 3.8 * nrows), layout="constrained")
+    axes = list(fig.subplots(nrows, ncols, squeeze=False).ravel())
+    for ax in axes[len(envs) :]:
+        ax.set_visible(False)
+    for ax, env in zip(axes, envs, strict=False):
+        ax.set_title(env)
+        ax.grid(alpha=0.3)
+    return fig, axes[: len(envs)]
+
+
+def _plot_curves(
+    groups: dict[tuple[str, str], Group], envs: list[str], algos: list[str], colors: dict[str, str]
+) -> Any:
+    fig, axes = _panels(envs)
+    for ax, env in zip(axes, envs, strict=True):
+        for algo in algos:
+            g = groups.get((env, algo))
+            if g is None or not g.steps.size:
+                continue
+            center = [iqm(col) for col in g.curve.T]
+            ax.plot(
+                g.steps, center, color=colors[algo], marker=".", label=f"{algo} (n={len(g.runs)})"
+            )
+            if len(g.runs) > 1:
+                low, high = np.array([bootstrap_ci([col]) for col in g.curve.T]).T
+                ax.fill_between(g.steps, low, high, color=colors[algo], alpha=0.2, linewidth=0)
+        ax.set_xlabel("env steps")
+        ax.set_ylabel("eval distance before collision [m]")
+        ax.legend(fontsize="small")
+    fig.suptitle("Learning curves: IQM across seeds, 95% bootstrap CI")
+    return fig
+
+
+def _plot_collisions(
+    groups: dict[tuple[str, str], Group], envs: list[str], algos: list[str], colors: dict[str, str]
+) -> Any:
+    fig, axes = _panels(envs)
+    for ax, env in zip(axes, envs, strict=True):
+        for algo in algos:
+            g = groups.get((env, algo))
+            if g is None:
+                continue
+            grid = np.linspace(0, max(r["steps"] for r in g.runs), 201)
+            counts = np.array(
+                [np.searchsorted(np.sort(r["collision_steps"]), grid, side="right") for r in g.runs]
+            )
+            ax.plot(
+                grid, counts.mean(axis=0), color=colors[algo], label=f"{algo} (n={len(g.runs)})"
+            )
+            if len(g.runs) > 1:
+                ax.fill_between(
+                    grid,
+                    counts.min(axis=0),
+                    counts.max(axis=0),
+                    color=colors[algo],
+                    alpha=0.15,
+                    linewidth=0,
+                )
+        ax.set_xlabel("env steps")
+        ax.set_ylabel("cumulative training collisions")
+        ax.legend(fontsize="small")
+    fig.suptitle("Collisions during training: mean across seeds, min–max shaded")
+    return fig
+
+
+# --- files ------------------------------------------------------------------------------------
+
+
+def _atomic_write(path: Path, write: Callable[[IO[bytes]], object]) -> None:
+    """Write ``path`` via a temporary file next to it and ``os.replace``."""
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        with open(tmp, "wb") as f:
+            write(f)
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def _save_figure(path: Path, fig: Any) -> None:
+    _atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=110))

@@ -1,0 +1,144 @@
+"""Result files of gcg-bench: one JSON per (env, algo, seed), written atomically, checked on load.
+
+Layout under the output folder::
+
+    <out>/<env>/<algo>/seed_<n>.json     the finished run (``status: "complete"``)
+    <out>/<env>/<algo>/seed_<n>.ckpt/    the last checkpoint of an unfinished run
+
+A file that does not parse, misses a field, or disagrees with its own path is reported with
+:class:`CorruptResultError`, never used.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from pathlib import Path
+from typing import Any
+
+__all__ = [
+    "SCHEMA",
+    "CorruptResultError",
+    "atomic_write_json",
+    "checkpoint_dir",
+    "load_result",
+    "load_results",
+    "replace_dir",
+    "result_path",
+]
+
+SCHEMA = "gcg-bench/1"
+_FIELDS: dict[str, type | tuple[type, ...]] = {
+    "schema": str,
+    "status": str,
+    "algo": str,
+    "env": str,
+    "seed": int,
+    "steps": int,
+    "hyperparams": dict,
+    "settings": dict,
+    "versions": dict,
+    "wall_clock_s": (int, float),
+    "curve": list,
+    "train_collisions": int,
+    "collision_steps": list,
+    "collision_speeds": list,
+}
+_POINT_FIELDS = ("env_steps", "mean_distance", "distances", "train_collisions", "wall_clock_s")
+
+
+class CorruptResultError(ValueError):
+    """A result or checkpoint file that cannot be trusted; the message names file and reason."""
+
+
+def result_path(out: Path, env_id: str, algo: str, seed: int) -> Path:
+    return Path(out) / env_id / algo / f"seed_{seed}.json"
+
+
+def checkpoint_dir(out: Path, env_id: str, algo: str, seed: int) -> Path:
+    return result_path(out, env_id, algo, seed).with_suffix(".ckpt")
+
+
+def atomic_write_json(path: Path, data: dict[str, Any]) -> None:
+    """Write ``data`` to ``path`` so that readers see the old file or the whole new one."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    with open(tmp, "w") as f:
+        json.dump(data, f, indent=1)
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def replace_dir(tmp: Path, final: Path) -> None:
+    """Move the finished folder ``tmp`` to ``final``, replacing it; the old one stays readable
+    as ``final.old`` until the new one is in place."""
+    old = final.with_name(final.name + ".old")
+    if old.exists():
+        shutil.rmtree(old)
+    if final.exists():
+        os.replace(final, old)
+    os.replace(tmp, final)
+    if old.exists():
+        shutil.rmtree(old)
+
+
+def _check(data: Any, path: Path) -> dict[str, Any]:
+    if not isinstance(data, dict):
+        raise CorruptResultError(f"{path}: expected a JSON object, got {type(data).__name__}")
+    missing = [k for k in _FIELDS if k not in data]
+    if missing:
+        raise CorruptResultError(f"{path}: missing field(s) {missing} (a partial file?)")
+    for key, kind in _FIELDS.items():
+        if not isinstance(data[key], kind) or isinstance(data[key], bool):
+            raise CorruptResultError(f"{path}: field {key!r} = {data[key]!r} has the wrong type")
+    if data["schema"] != SCHEMA:
+        raise CorruptResultError(f"{path}: schema {data['schema']!r}, expected {SCHEMA!r}")
+    if data["status"] != "complete":
+        raise CorruptResultError(f"{path}: status {data['status']!r}, expected 'complete'")
+    expected = (path.parent.parent.name, path.parent.name, path.stem)
+    found = (data["env"], data["algo"], f"seed_{data['seed']}")
+    if expected != found:
+        raise CorruptResultError(f"{path}: holds the run {found}, its path says {expected}")
+    for point in data["curve"]:
+        if not isinstance(point, dict) or any(k not in point for k in _POINT_FIELDS):
+            raise CorruptResultError(f"{path}: a curve point lacks one of {_POINT_FIELDS}")
+    if not data["curve"]:
+        raise CorruptResultError(f"{path}: the learning curve is empty")
+    return data
+
+
+def load_result(path: Path) -> dict[str, Any]:
+    """Read and check one result file.
+
+    :raises CorruptResultError: unreadable JSON, a missing or ill-typed field, another schema.
+    """
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as error:
+        raise CorruptResultError(f"{path}: cannot be read as JSON ({error})") from error
+    return _check(data, path)
+
+
+def load_results(out: Path) -> list[dict[str, Any]]:
+    """Every result under ``out``, sorted by (env, algo, seed).
+
+    :raises CorruptResultError: listing every bad file, so one pass shows them all.
+    :raises FileNotFoundError: no result file under ``out``.
+    """
+    paths = sorted(Path(out).glob("*/*/seed_*.json"))
+    if not paths:
+        raise FileNotFoundError(f"no results under {out} (expected <env>/<algo>/seed_<n>.json)")
+    results, errors = [], []
+    for path in paths:
+        try:
+            results.append(load_result(path))
+        except CorruptResultError as error:
+            errors.append(str(error))
+    if errors:
+        raise CorruptResultError(
+            "corrupt result file(s), delete or fix them to go on:\n  " + "\n  ".join(errors)
+        )
+    return sorted(results, key=lambda r: (r["env"], r["algo"], r["seed"]))

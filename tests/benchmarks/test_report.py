@@ -1,0 +1,228 @@
+"""benchmarks.stats (IQM, stratified bootstrap, probability of improvement) and the report."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+from scipy import stats as sps
+
+from benchmarks.report import group_results, write_report
+from benchmarks.stats import (
+    bootstrap_ci,
+    iqm,
+    probability_of_improvement,
+    probability_of_improvement_ci,
+)
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+# --- stats ------------------------------------------------------------------------------------
+
+
+def test_iqm_is_the_25_percent_trimmed_mean_of_the_flattened_scores():
+    assert iqm([1, 2, 3, 4, 100]) == 3.0  # 1 and 100 cut
+    assert iqm([[7, 0, 5], [1, 6, 2], [4, 3, 9]]) == 4.0  # flattened 0..7, 9: mean of 2..6
+    assert iqm([1, 2, 3]) == 2.0  # 3 scores: nothing cut
+    np.testing.assert_allclose(
+        iqm(np.array([[1, 2, 3, 4, 100], [0, 0, 1, 1, 1]]), axis=-1), [3, 2 / 3]
+    )
+
+
+def test_bootstrap_ci_contains_the_iqm_and_stays_within_the_scores():
+    scores = [1.0, 2.0, 3.0, 4.0, 100.0]
+    low, high = bootstrap_ci([scores])
+    assert 1.0 <= low < 3.0 < high <= 100.0
+    assert bootstrap_ci([scores]) == (low, high)  # seeded: reproducible
+    assert bootstrap_ci([scores], seed=1) != (low, high)
+    low50, high50 = bootstrap_ci([scores], confidence=0.5)
+    assert low <= low50 < high50 <= high
+
+
+def test_bootstrap_ci_takes_other_reductions():
+    low, high = bootstrap_ci([[1.0, 2.0, 3.0, 4.0, 100.0]], statistic=np.mean)
+    assert low < 22.0 < high  # the mean, which the outlier pulls up (unlike the IQM)
+    assert high > 50.0
+
+
+def test_identical_scores_give_a_degenerate_interval_without_warnings():
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert bootstrap_ci([[3.0, 3.0, 3.0]]) == (3.0, 3.0)
+        assert bootstrap_ci([[3.0, 3.0], [7.0, 7.0]]) == (5.0, 5.0)
+        assert probability_of_improvement_ci([[2.0, 2.0]], [[2.0, 2.0, 2.0]]) == (0.5, 0.5)
+
+
+def test_stratified_bootstrap_never_mixes_tasks():
+    a, b = np.zeros(4), np.full(4, 10.0)
+    assert bootstrap_ci([a, b]) == (5.0, 5.0)  # every resample holds 4 zeros and 4 tens
+    low, high = bootstrap_ci([np.concatenate([a, b])])  # one task: resamples do mix
+    assert low < 5.0 < high
+
+
+def test_too_few_scores_are_rejected_with_the_task_and_count():
+    with pytest.raises(ValueError, match=r"task 1 has 1 score\(s\)"):
+        bootstrap_ci([[1.0, 2.0], [3.0]])
+    with pytest.raises(ValueError, match="no tasks"):
+        bootstrap_ci([])
+    with pytest.raises(ValueError, match="non-finite"):
+        bootstrap_ci([[1.0, np.nan]])
+    with pytest.raises(ValueError, match=r"task 0: y has 1 score\(s\)"):
+        probability_of_improvement_ci([[1.0, 2.0]], [[3.0]])
+    with pytest.raises(ValueError, match="2 tasks but y has 1"):
+        probability_of_improvement([[1.0], [2.0]], [[3.0]])
+
+
+def test_probability_of_improvement_counts_wins_and_half_ties():
+    assert probability_of_improvement([[5.0, 6.0, 7.0]], [[1.0, 2.0]]) == 1.0
+    assert probability_of_improvement([[1.0, 2.0]], [[5.0, 6.0, 7.0]]) == 0.0
+    assert probability_of_improvement([[1.0, 2.0, 3.0]], [[1.0, 2.0, 3.0]]) == 0.5
+    # x=1: ½ vs y=1; x=2: ½+½+1; x=2: same; x=3: 3 wins -> 7.5 of 4·3 pairs
+    assert probability_of_improvement([[1, 2, 2, 3]], [[2, 2, 1]]) == 7.5 / 12
+    # averaged over tasks, not pooled: (1 + 0.5) / 2
+    assert probability_of_improvement([[9, 9], [1, 2]], [[0, 0, 0], [1, 2]]) == 0.75
+
+
+def test_probability_of_improvement_matches_brute_force_pair_counting():
+    rng = np.random.default_rng(3)
+    x, y = rng.integers(0, 4, 7), rng.integers(0, 4, 5)  # small integers: many ties
+    pairs = [(xi > yi) + 0.5 * (xi == yi) for xi in x for yi in y]
+    assert probability_of_improvement([x], [y]) == pytest.approx(np.mean(pairs))
+    assert probability_of_improvement([x], [y]) == pytest.approx(
+        sps.mannwhitneyu(x, y).statistic / (x.size * y.size)
+    )
+
+
+def test_probability_of_improvement_ci():
+    assert probability_of_improvement_ci([[5.0, 6.0, 7.0]], [[1.0, 2.0]]) == (1.0, 1.0)
+    x, y = [[1.0, 3.0, 5.0, 7.0], [2.0, 4.0, 6.0]], [[2.0, 4.0, 6.0], [1.0, 3.0, 5.0, 7.0]]
+    p = probability_of_improvement(x, y)
+    low, high = probability_of_improvement_ci(x, y)
+    assert 0.0 <= low < p < high <= 1.0
+
+
+# --- report -----------------------------------------------------------------------------------
+
+STEPS = [1000, 2000, 3000]
+# (env, algo) -> final mean_distance per seed; the earlier eval points are a fraction of it
+FINALS = {
+    ("EnvA-v0", "gcg"): [10.0, 20.0, 30.0],  # IQM 20.0 (3 seeds: nothing trimmed)
+    ("EnvA-v0", "dqn"): [1.0, 2.0, 3.0],  # IQM 2.0; P(gcg > dqn) = 1
+    ("EnvB-v0", "gcg"): [40.0, 50.0, 60.0],  # IQM 50.0
+    ("EnvB-v0", "dqn"): [5.0, 50.0, 71.0],  # IQM 42.0; P(gcg > dqn) = (1 + 1.5 + 2) / 9 = 0.5
+}
+
+
+def make_run(env: str, algo: str, seed: int, final: float, steps: list[int] = STEPS) -> dict:
+    collisions = [100 * (i + 1) for i in range(seed + 2)]  # seed + 2 collisions
+    return {
+        "schema": "gcg-bench/1",
+        "status": "complete",
+        "algo": algo,
+        "env": env,
+        "seed": seed,
+        "steps": 3000,
+        "hyperparams": {},
+        "settings": {"eval_every": 1000, "eval_episodes": 2},
+        "versions": {"gcg-nav": "0.1.0", "torch": "2.4.0" if seed else "2.3.0"},
+        "machine": "test box, 2 cores",
+        "date": "2026-12-13",
+        "command": f"gcg-bench run --algo {algo} --env {env}",
+        "wall_clock_s": 600.0,
+        "curve": [
+            {
+                "env_steps": s,
+                "wall_clock_s": 1.0 * s,
+                "mean_distance": final * s / steps[-1],
+                "distances": [final * s / steps[-1]] * 2,
+                "train_collisions": 1,
+            }
+            for s in steps
+        ],
+        "train_collisions": len(collisions),
+        "collision_steps": collisions,
+        "collision_speeds": [0.5 + seed] * len(collisions),
+    }
+
+
+def synthetic_results() -> list[dict]:
+    return [
+        make_run(env, algo, seed, final)
+        for (env, algo), finals in FINALS.items()
+        for seed, final in enumerate(finals)
+    ]
+
+
+def table_row(report: str, section: str, algo: str) -> list[str]:
+    """The cells of ``algo``'s row in the table under the ``### section...`` heading."""
+    body = report.split(f"### {section}", 1)[1].split("\n#", 1)[0]
+    rows = [line for line in body.splitlines() if line.startswith(f"| {algo} |")]
+    assert len(rows) == 1, body
+    return [cell.strip() for cell in rows[0].strip("|").split("|")]
+
+
+def test_group_results_aligns_curves_on_the_shared_env_steps():
+    runs = [
+        make_run("EnvA-v0", "gcg", 0, 30.0),
+        make_run("EnvA-v0", "gcg", 1, 80.0, steps=[1000, 2000, 3000, 4000]),  # one extra point
+        make_run("EnvA-v0", "gcg", 2, 45.0, steps=[1000, 3000]),  # one missing point
+    ]
+    (group,) = group_results(runs).values()
+    assert group.steps.tolist() == [1000, 3000]
+    assert group.dropped == [2000, 4000]
+    np.testing.assert_allclose(group.final, [30.0, 60.0, 45.0])  # seed 1 at 3000, not 4000
+    np.testing.assert_allclose(group.curve[:, 0], [10.0, 20.0, 15.0])
+
+
+def test_write_report_tables_plots_and_header(tmp_path):
+    path = write_report(tmp_path, synthetic_results(), reference_algo="gcg")
+    assert path == tmp_path / "report.md"
+    report = path.read_text()
+    for png in ("learning_curves.png", "training_collisions.png"):
+        assert (tmp_path / png).read_bytes()[:8] == PNG_MAGIC
+        assert f"]({png})" in report  # relative image link
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "learning_curves.png",
+        "report.md",
+        "training_collisions.png",
+    ]  # no temporary files left behind
+
+    gcg_a, dqn_a = table_row(report, "EnvA-v0", "gcg"), table_row(report, "EnvA-v0", "dqn")
+    assert gcg_a[1:4] == ["3", "20.0", "20.0"]
+    assert gcg_a[-1] == "—"  # no P(gcg > gcg)
+    assert dqn_a[1:4] == ["3", "2.0", "2.0"]
+    assert dqn_a[-1] == "1.00 [1.00, 1.00]"
+    low, high = (float(v) for v in dqn_a[4].strip("[]").split(","))
+    assert 1.0 <= low < 2.0 < high <= 3.0
+    assert dqn_a[5:8] == ["10.0", "3.0", "1.72"]  # minutes; (2+3+4)/3; pooled speeds 15.5/9
+
+    dqn_b = table_row(report, "EnvB-v0", "dqn")
+    assert dqn_b[2:4] == ["42.0", "42.0"]
+    assert dqn_b[-1].startswith("0.50 [")
+    assert table_row(report, "EnvB-v0", "gcg")[2] == "50.0"
+
+    # all envs: gcg pools 10..60 -> IQM of 20, 30, 40, 50 = 35; dqn pools 1, 2, 3, 5, 50, 71 -> 15
+    gcg_all, dqn_all = table_row(report, "All envs", "gcg"), table_row(report, "All envs", "dqn")
+    assert gcg_all[1:3] == ["6 (2 envs)", "35.0"]
+    assert dqn_all[1:3] == ["6 (2 envs)", "15.0"]
+    assert dqn_all[-1].startswith("0.75 [")  # mean of 1.0 and 0.5
+
+    assert "P(gcg > algo)" in report
+    assert "3000 env steps per run" in report
+    assert "- Machine: test box, 2 cores" in report
+    assert "- Command (4 distinct):" in report
+    assert "`gcg-bench run --algo dqn --env EnvB-v0`" in report
+    assert "torch 2.3.0 / 2.4.0" in report and "eval_episodes=2" in report
+    assert "Wall-clock total: 2.00 h" in report  # 12 runs × 10 min
+    assert "## Notes" not in report  # curves all aligned
+
+
+def test_write_report_single_env_other_reference_and_dropped_points(tmp_path):
+    runs = [make_run("EnvA-v0", "dqn", s, f) for s, f in enumerate([1.0, 2.0, 3.0, 4.0, 100.0])]
+    runs[0] = make_run("EnvA-v0", "dqn", 0, 1.0, steps=[1000, 1500, 2000, 3000])
+    report = write_report(tmp_path / "out", runs).read_text()  # reference gcg absent
+    assert table_row(report, "EnvA-v0", "dqn")[1:4] == ["5", "3.0", "22.0"]
+    assert table_row(report, "EnvA-v0", "dqn")[-1] == "—"
+    assert "All envs" not in report
+    assert "eval points at env steps 1500 are not in every seed's curve" in report
