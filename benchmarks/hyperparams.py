@@ -12,6 +12,7 @@ constructor argument of the algorithm's class, checked before any run starts.
 from __future__ import annotations
 
 import inspect
+import re
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +29,21 @@ RUNNER_KEYS = ("policy", "n_envs")
 _RESERVED = ("env", "seed", "device", "verbose", "_init_setup_model")
 
 
+class _Loader(yaml.SafeLoader):
+    """YAML 1.1 reads ``1e-4`` (no dot) as a string; this loader reads it as a float."""
+
+
+_Loader.add_implicit_resolver(
+    "tag:yaml.org,2002:float",
+    re.compile(r"^[-+]?(?:[0-9][0-9_]*)(?:\.[0-9_]*)?[eE][-+]?[0-9]+$"),
+    list("-+0123456789"),
+)
+
+
+def _load(text: str) -> Any:
+    return yaml.load(text, Loader=_Loader)  # a SafeLoader subclass: no arbitrary objects
+
+
 def parse_overrides(items: list[str], algos: list[str]) -> dict[str, dict[str, Any]]:
     """``["gcg.num_samples=128", "batch_size=64"]`` -> ``{"gcg": {...}, ...}`` per algorithm.
 
@@ -38,7 +54,7 @@ def parse_overrides(items: list[str], algos: list[str]) -> dict[str, dict[str, A
         key, sep, raw = item.partition("=")
         if not sep or not key:
             raise ValueError(f"--set {item!r}: expected key=value or algo.key=value")
-        value = yaml.safe_load(raw)
+        value = _load(raw)
         algo, dot, name = key.partition(".")
         if dot and algo in ALGOS:
             if algo not in out:
@@ -60,7 +76,7 @@ def load_hyperparams(
     path = HYPERPARAMS_DIR / f"{algo}.yml"
     if not path.is_file():
         raise ValueError(f"no hyperparameter file for {algo}: expected {path}")
-    data = yaml.safe_load(path.read_text()) or {}
+    data = _load(path.read_text()) or {}
     if not isinstance(data, dict) or not isinstance(data.get("default", {}), dict):
         raise ValueError(f"{path}: expected a mapping with a 'default' section")
     section = data.get(env_id) or {}

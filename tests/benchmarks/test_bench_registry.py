@@ -1,0 +1,70 @@
+"""gcg-bench's registry and hyperparameter files: every pair it promises can be built."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import yaml
+
+from benchmarks import hyperparams as hp
+from benchmarks.registry import ALGOS, ENVS, DistanceInfo, check_supported, make_env
+
+
+@pytest.mark.parametrize("algo", sorted(ALGOS))
+def test_every_hyperparameter_file_loads_for_every_supported_env(algo):
+    for env_id, spec in ENVS.items():
+        if spec.actions in ALGOS[algo].actions:
+            params = hp.load_hyperparams(algo, env_id)
+            assert params["policy"] == "CnnPolicy" and params["n_envs"] >= 1
+
+
+def test_env_sections_override_the_default_and_set_overrides_both(tmp_path, monkeypatch):
+    (tmp_path / "gcg.yml").write_text(
+        yaml.safe_dump({"default": {"num_samples": 64, "batch_size": 8}, "X-v0": {"batch_size": 4}})
+    )
+    monkeypatch.setattr(hp, "HYPERPARAMS_DIR", tmp_path)
+    assert hp.load_hyperparams("gcg", "Y-v0") == {"num_samples": 64, "batch_size": 8}
+    assert hp.load_hyperparams("gcg", "X-v0") == {"num_samples": 64, "batch_size": 4}
+    assert hp.load_hyperparams("gcg", "X-v0", {"batch_size": 2})["batch_size"] == 2
+
+
+def test_overrides_parse_yaml_values_per_algo_or_for_all():
+    out = hp.parse_overrides(
+        ["gcg.num_samples=128", "learning_rate=3e-4", "x=[1, 2]", "gcg.y=-1E5"], ["gcg", "ppo"]
+    )
+    assert out["gcg"] == {"num_samples": 128, "learning_rate": 3e-4, "x": [1, 2], "y": -1e5}
+    assert out["ppo"] == {"learning_rate": 3e-4, "x": [1, 2]}
+    with pytest.raises(ValueError, match="expected key=value"):
+        hp.parse_overrides(["num_samples"], ["gcg"])
+
+
+def test_the_benchmark_sets_the_collision_key_and_seed_itself():
+    with pytest.raises(ValueError, match="collision_key"):
+        hp.load_hyperparams("gcg", "GCGHallway-v0", {"collision_key": "crashed"})
+    with pytest.raises(ValueError, match="seed"):
+        hp.load_hyperparams("ppo", "GCGHallway-v0", {"seed": 3})
+    with pytest.raises(ValueError, match="n_envs = 0"):
+        hp.load_hyperparams("ppo", "GCGHallway-v0", {"n_envs": 0})
+
+
+def test_check_supported_names_the_envs_an_algo_can_run():
+    check_supported(["gcg", "ppo"], ["GCGHallway-v0", "GCGHallwayDiscrete-v0"])
+    with pytest.raises(ValueError, match=r"dqn-nstep cannot run on GCGHallway-v0.*highway-fast"):
+        check_supported(["dqn-nstep"], ["GCGHallway-v0"])
+    with pytest.raises(ValueError, match="env 'Nope-v0' is not known"):
+        check_supported(["gcg"], ["Nope-v0"])
+
+
+def test_highway_gets_grayscale_images_and_a_distance_in_metres():
+    env = make_env("highway-fast-v0", max_episode_steps=5)
+    assert isinstance(env, DistanceInfo)
+    obs, info = env.reset(seed=0)
+    assert obs.shape == (4, 64, 36) and obs.dtype == np.uint8 and info["distance"] == 0.0
+    total, done = 0.0, False
+    while not done:
+        obs, _, terminated, truncated, info = env.step(1)  # IDLE
+        total += info["speed"] / env.unwrapped.config["policy_frequency"]
+        done = terminated or truncated
+        assert info["distance"] == pytest.approx(total)
+    assert total > 0
+    env.close()
