@@ -1,1 +1,1 @@
-"""Benchmarks of gcg-nav: env throughput now; planner latency and algorithm comparisons later."""
+"""Benchmarks of gcg-nav: env throughput, planner latency, GCG learning, and gcg-bench."""

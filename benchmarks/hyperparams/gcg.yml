@@ -13,6 +13,10 @@ default:
   gradient_steps: 1
   learning_starts: 1000
   buffer_size: 100000
-GCGHallwayDiscrete-v0: {}
+# Discrete actions explore like dqn.yml at a 50k budget: epsilon 1 -> 0.01 over the first 10k
+# steps (GCG's own default is 1 -> 0.1 -> 0.01 at 0, 25k, 50k).
+GCGHallwayDiscrete-v0:
+  exploration_schedule: [[0, 1.0], [10000, 0.01]]
+highway-fast-v0:
+  exploration_schedule: [[0, 1.0], [10000, 0.01]]
 GCGHallway-v0: {}
-highway-fast-v0: {}
