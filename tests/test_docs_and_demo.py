@@ -56,3 +56,20 @@ def test_demo_runs_and_saves_a_picture(tmp_path):
     assert "GCG:" in result.stdout and "random:" in result.stdout
     for name in ("hallway.png", "results.png"):
         assert (tmp_path / name).stat().st_size > 1000
+
+
+def test_relative_links_in_the_docs_point_to_files():
+    import re
+
+    for page in [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]:
+        for target in re.findall(r"\]\(([^)#\s]+)(?:#[^)]*)?\)", page.read_text()):
+            if "://" not in target:
+                assert (page.parent / target).exists(), f"{page.name} links to missing {target}"
+
+
+def test_gcg_bench_guide_names_every_algorithm_and_env():
+    from benchmarks.registry import ALGOS, ENVS
+
+    guide = (ROOT / "docs" / "gcg-bench.md").read_text()
+    for name in [*ALGOS, *ENVS]:
+        assert f"`{name}`" in guide
