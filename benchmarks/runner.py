@@ -5,7 +5,8 @@
 env (``eval_episodes`` episodes, each capped at ``eval_max_steps``), records every collision
 during training with its speed, checkpoints (model, replay buffer, curve so far) every
 ``checkpoint_every`` steps, and finally writes the result file atomically. Started again, it
-skips a finished run and resumes an interrupted one from its checkpoint.
+skips a finished run and resumes an interrupted one from its checkpoint. The final model is
+saved next to the result as ``seed_<n>.zip`` (``Algo.load`` it to inspect the trained policy).
 """
 
 from __future__ import annotations
@@ -328,6 +329,7 @@ def run_task(task: RunTask, progress: Any = None) -> dict[str, Any]:
         "collision_steps": state["collision_steps"],
         "collision_speeds": state["collision_speeds"],
     }
+    model.save(path.with_suffix(".zip"))  # the final weights, next to the result (no buffer)
     atomic_write_json(path, json.loads(json.dumps(result)))
     final_ckpt = checkpoint_dir(out, task.env, task.algo, task.seed)
     for leftover in (final_ckpt, final_ckpt.with_name(final_ckpt.name + ".old")):

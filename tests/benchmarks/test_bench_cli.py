@@ -53,6 +53,10 @@ def test_two_algos_two_seeds_run_skip_and_report(tmp_path, capsys):
         assert all(0 < s <= 120 for s in r["collision_steps"])
         assert r["versions"]["stable-baselines3"] and r["command"].startswith("gcg-bench")
     assert results[2]["hyperparams"]["num_samples"] == 8  # --set reached the run
+    from gcg_agent import GCG
+
+    model = GCG.load(result_path(tmp_path, "GCGHallwayDiscrete-v0", "gcg", 1).with_suffix(".zip"))
+    assert model.num_timesteps == 120 and model.num_samples == 8
     capsys.readouterr()
     assert _run(tmp_path, *args, *DQN) == 0  # the same command again runs nothing
     assert "4 complete (skipped), 0 to resume, 0 new" in capsys.readouterr().out
