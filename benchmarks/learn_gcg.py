@@ -86,7 +86,7 @@ def run_seed(args: argparse.Namespace, seed: int) -> dict[str, Any]:
         planner_kwargs=(
             {"iterations": args.cem_iterations, "elites": args.cem_elites}
             if args.planner == "cem"
-            else None
+            else {"hold": args.hold}
         ),
         seed=seed,
         device="cpu",
@@ -155,6 +155,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--learning-rate", type=float, default=1e-4)
     parser.add_argument("--learning-starts", type=int, default=1000)
     parser.add_argument("--planner", default="random_shooting", choices=["random_shooting", "cem"])
+    parser.add_argument("--hold", type=int, default=1, help="random shooting: steps per action")
     parser.add_argument("--cem-iterations", type=int, default=3)
     parser.add_argument("--cem-elites", type=int, default=16)
     parser.add_argument("--save", action="store_true", help="also save each seed's model")

@@ -74,8 +74,8 @@ class GCG(OffPolicyAlgorithm):
     :param horizon: H, actions per sequence (preset default: 16, 1, 5, 16).
     :param num_samples: K, sequences scored per planning step (paper: 4096).
     :param planner: ``"random_shooting"`` (paper) or ``"cem"``.
-    :param planner_kwargs: CEM settings: ``iterations`` (3), ``elites`` (64), ``init_std``
-        (0.5), ``smoothing`` (0.1).
+    :param planner_kwargs: random shooting: ``hold`` (1: steps each sampled action is held);
+        CEM: ``iterations`` (3), ``elites`` (64), ``init_std`` (0.5), ``smoothing`` (0.1).
     :param objective: override the preset's planning objective (``"collision"``, ``"value"``,
         ``"hybrid"``).
     :param bootstrap: override whether b-hat is trained to a bootstrapped double-Q target.

@@ -48,13 +48,21 @@ class Planner(ABC):
         return self.n_actions is not None
 
     def uniform(
-        self, shape: tuple[int, ...], generator: th.Generator, device: th.device
+        self, shape: tuple[int, ...], generator: th.Generator, device: th.device, hold: int = 1
     ) -> th.Tensor:
-        """Uniform sequences of ``shape + (H, A)`` in the model's action format."""
-        full = (*shape, self.horizon, self.action_dim)
+        """Uniform sequences of ``shape + (H, A)`` in the model's action format.
+
+        :param hold: steps each sampled action is held: the sequence is ``ceil(H / hold)``
+            uniform actions, each repeated ``hold`` times (1: every step independent).
+        """
+        full = (*shape, -(-self.horizon // hold), self.action_dim)
         if self.n_actions is not None:
-            return th.randint(0, self.n_actions, full, generator=generator, device=device).float()
-        return th.rand(full, generator=generator, device=device) * 2.0 - 1.0
+            draws = th.randint(0, self.n_actions, full, generator=generator, device=device).float()
+        else:
+            draws = th.rand(full, generator=generator, device=device) * 2.0 - 1.0
+        if hold == 1:
+            return draws
+        return draws.repeat_interleave(hold, dim=-2)[..., : self.horizon, :]
 
     @abstractmethod
     def plan(
@@ -69,7 +77,20 @@ class Planner(ABC):
 
 
 class RandomShooting(Planner):
-    """Score K uniformly sampled sequences and keep the best (the GCG paper's planner)."""
+    """Score K uniformly sampled sequences and keep the best (the GCG paper's planner).
+
+    :param hold: steps each sampled action is held (1, the paper: every step independent;
+        e.g. 4: H = 16 steps as 4 piecewise-constant segments, so that sustained turns are
+        among the candidates).
+    """
+
+    def __init__(
+        self, action_space: spaces.Space, horizon: int, num_samples: int, hold: int = 1
+    ) -> None:
+        super().__init__(action_space, horizon, num_samples)
+        if isinstance(hold, bool) or not isinstance(hold, int) or not 1 <= hold <= horizon:
+            raise ValueError(f"hold = {hold!r} is not allowed: must be an integer in [1, H]")
+        self.hold = hold
 
     def plan(
         self,
@@ -79,7 +100,7 @@ class RandomShooting(Planner):
         device: th.device,
         warm_start: th.Tensor | None = None,
     ) -> tuple[th.Tensor, th.Tensor | None]:
-        candidates = self.uniform((batch, self.num_samples), generator, device)
+        candidates = self.uniform((batch, self.num_samples), generator, device, self.hold)
         best = score(candidates).argmax(dim=1)
         return candidates[th.arange(batch, device=device), best], None
 

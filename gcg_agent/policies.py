@@ -150,7 +150,8 @@ class GCGPolicy(BasePolicy):
     :param horizon: H, actions per sequence.
     :param num_samples: K, sequences the planner scores per observation.
     :param planner: ``"random_shooting"`` or ``"cem"``.
-    :param planner_kwargs: extra planner settings (CEM: iterations, elites, init_std, smoothing).
+    :param planner_kwargs: extra planner settings (random shooting: hold; CEM: iterations,
+        elites, init_std, smoothing).
     :param objective: ``"collision"`` (minus the summed collision probability), ``"value"``
         (b-hat after H actions) or ``"hybrid"`` (both, b-hat weighted by ``value_weight``).
     :param value_weight: weight of b-hat in the ``hybrid`` objective.

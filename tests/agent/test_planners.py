@@ -63,6 +63,27 @@ def test_cem_discrete_and_warm_start_shift():
     th.testing.assert_close(shifted[:, 4], th.full((1, 3), 1 / 3))
 
 
+@pytest.mark.parametrize("space", [BOX, spaces.Discrete(3)])
+def test_random_shooting_hold_samples_piecewise_constant_sequences(space):
+    planner = RandomShooting(space, horizon=10, num_samples=500, hold=4)
+    seqs = planner.uniform((2, 500), generator(), th.device("cpu"), hold=4)
+    assert seqs.shape == (2, 500, 10, planner.action_dim)
+    for start, stop in ((0, 4), (4, 8), (8, 10)):  # the last segment is cut at H
+        block = seqs[:, :, start:stop]
+        assert th.equal(block, block[:, :, :1].expand_as(block))
+    assert not th.equal(seqs[:, :, 0], seqs[:, :, 4])  # segments are drawn independently
+    low = -1.0 if planner.n_actions is None else 0.0
+    high = 1.0 if planner.n_actions is None else 2.0
+    assert seqs.min() >= low and seqs.max() <= high and seqs.std() > 0.5
+    # hold=1 draws exactly what the paper's independent sampling draws.
+    assert th.equal(
+        RandomShooting(space, 10, 8).uniform((1, 8), generator(), th.device("cpu")),
+        planner.uniform((1, 8), generator(), th.device("cpu"), hold=1),
+    )
+    best, _ = planner.plan(lambda c: -c.abs().sum(dim=(-1, -2)), 2, generator(), th.device("cpu"))
+    assert th.equal(best[:, :4], best[:, :1].expand(2, 4, planner.action_dim))
+
+
 def test_same_generator_seed_same_plan():
     planner = make_planner("cem", BOX, 4, 64, iterations=2, elites=8)
     a, _ = planner.plan(distance_score, 1, generator(3), th.device("cpu"))
@@ -77,6 +98,8 @@ def test_same_generator_seed_same_plan():
         ({"name": "mppi"}, "planner = 'mppi' is not known"),
         ({"name": "cem", "elites": 100}, "1 <= elites <= num_samples"),
         ({"name": "random_shooting", "horizon": 0}, "must be >= 1"),
+        ({"name": "random_shooting", "hold": 5}, "hold = 5 is not allowed"),
+        ({"name": "random_shooting", "hold": 0}, "hold = 0 is not allowed"),
     ],
 )
 def test_bad_planner_settings(kwargs, fragment):
