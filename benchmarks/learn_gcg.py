@@ -25,6 +25,7 @@ import gymnasium as gym
 import numpy as np
 import torch as th
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.utils import LinearSchedule
 
 import gcg_envs
 from gcg_agent import GCG
@@ -81,7 +82,11 @@ def run_seed(args: argparse.Namespace, seed: int) -> dict[str, Any]:
         learning_starts=args.learning_starts,
         gradient_steps=args.gradient_steps,
         batch_size=args.batch_size,
-        learning_rate=args.learning_rate,
+        learning_rate=(
+            args.learning_rate
+            if args.lr_schedule == "constant"
+            else LinearSchedule(args.learning_rate, 0.0, 1.0)
+        ),
         planner=args.planner,
         planner_kwargs=(
             {"iterations": args.cem_iterations, "elites": args.cem_elites}
@@ -154,6 +159,12 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--batch-size", type=int, default=32)
     parser.add_argument("--learning-rate", type=float, default=1e-4)
     parser.add_argument("--learning-starts", type=int, default=1000)
+    parser.add_argument(
+        "--lr-schedule",
+        choices=["constant", "linear"],
+        default="constant",
+        help="linear: decay the learning rate to 0 at the last step",
+    )
     parser.add_argument("--planner", default="random_shooting", choices=["random_shooting", "cem"])
     parser.add_argument("--hold", type=int, default=1, help="random shooting: steps per action")
     parser.add_argument("--cem-iterations", type=int, default=3)

@@ -55,3 +55,19 @@ def test_learn_gcg_writes_results_and_a_curve(tmp_path):
     assert [p["env_steps"] for p in result["curve"]] == [60, 120]
     assert all(p["mean_distance"] > 0 for p in result["curve"])
     assert (tmp_path / "learning_curve.png").stat().st_size > 1000
+
+
+def test_eval_planners_scores_one_model_with_each_planner(tmp_path):
+    from benchmarks import eval_planners
+    from gcg_agent import GCG
+
+    model = GCG("CnnPolicy", "GCGHallway-v0", num_samples=8, learning_starts=10, seed=0)
+    model.learn(30)
+    model.save(tmp_path / "m")
+    rows = eval_planners.main(
+        [str(tmp_path / "m.zip"), "--variants", "random_shooting:4", "hold:2", "cem:8",
+         "--episodes", "1", "--json", str(tmp_path / "rows.json")]
+    )  # fmt: skip
+    assert [r["variant"] for r in rows] == ["random_shooting:4", "hold:2", "cem:8"]
+    assert all(r["mean_distance"] > 0 for r in rows)
+    assert json.loads((tmp_path / "rows.json").read_text())["rows"][1]["variant"] == "hold:2"
