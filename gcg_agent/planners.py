@@ -195,9 +195,9 @@ class CEM(Planner):
                 fitted = counts.mean(dim=1)
             else:
                 fitted = elite.mean(dim=1)
-                std = (self.smoothing * std + (1 - self.smoothing) * elite.std(dim=1)).clamp_min(
-                    1e-3
-                )
+                std = (
+                    self.smoothing * std + (1 - self.smoothing) * elite.std(dim=1, correction=0)
+                ).clamp_min(1e-3)
             dist = self.smoothing * dist + (1 - self.smoothing) * fitted
         return best, dist
 

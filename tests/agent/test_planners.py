@@ -84,6 +84,12 @@ def test_random_shooting_hold_samples_piecewise_constant_sequences(space):
     assert th.equal(best[:, :4], best[:, :1].expand(2, 4, planner.action_dim))
 
 
+def test_cem_with_one_elite_stays_finite():
+    planner = CEM(BOX, horizon=4, num_samples=16, iterations=3, elites=1)
+    best, dist = planner.plan(distance_score, 2, generator(), th.device("cpu"))
+    assert th.isfinite(best).all() and th.isfinite(dist).all()
+
+
 def test_same_generator_seed_same_plan():
     planner = make_planner("cem", BOX, 4, 64, iterations=2, elites=8)
     a, _ = planner.plan(distance_score, 1, generator(3), th.device("cpu"))
