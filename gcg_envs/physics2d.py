@@ -53,13 +53,8 @@ class CarWorld:
         self.max_substep_distance = max_substep_distance
         self.space = space = pymunk.Space()
         space.collision_slop = 0.005  # [m] default 0.1 is far too loose at this scale
-        mass = 1.0
-        self.body = pymunk.Body(mass, pymunk.moment_for_box(mass, (length, width)))
-        self.car_shape = pymunk.Poly.create_box(self.body, (length, width))
-        self.car_shape.collision_type = CAR
-        self.car_shape.friction = 0.0
-        self.car_shape.filter = pymunk.ShapeFilter(categories=_CAR_CATEGORY)
-        space.add(self.body, self.car_shape)
+        self._car_size = (length, width)
+        self.body, self.car_shape = self._new_car()
         space.on_collision(CAR, None, pre_solve=self._on_contact)
         self._contact = False
         self._pose = (0.0, 0.0, 0.0)
@@ -67,6 +62,22 @@ class CarWorld:
         self._wall_data: np.ndarray = np.zeros((0, 4))
         self._circles: list[pymunk.Circle] = []
         self._boxes: list[pymunk.Poly] = []
+
+    def _new_car(self) -> tuple[pymunk.Body, pymunk.Poly]:
+        """A new car body and shape in the space.
+
+        A new body, not the old one moved: after a collision Chipmunk leaves the penetration
+        correction (the body's bias velocities, not reachable from pymunk) and the contact
+        arbiters on the body, and the next step would apply them in the new episode.
+        """
+        mass = 1.0
+        body = pymunk.Body(mass, pymunk.moment_for_box(mass, self._car_size))
+        shape = pymunk.Poly.create_box(body, self._car_size)
+        shape.collision_type = CAR
+        shape.friction = 0.0
+        shape.filter = pymunk.ShapeFilter(categories=_CAR_CATEGORY)
+        self.space.add(body, shape)
+        return body, shape
 
     def _resize(self, pool: list, n: int, make: Callable[[], pymunk.Shape]) -> None:
         while len(pool) < n:
@@ -103,6 +114,8 @@ class CarWorld:
         for shape, corners in zip(self._boxes, layout.box_corners.tolist(), strict=True):
             shape.unsafe_set_vertices(corners)
         self.space.reindex_static()
+        self.space.remove(self.body, self.car_shape)
+        self.body, self.car_shape = self._new_car()
         x, y, heading = layout.spawn.tolist()
         self.body.position = (x, y)
         self.body.angle = heading

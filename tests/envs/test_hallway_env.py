@@ -218,6 +218,10 @@ def test_same_seed_same_observations_for_1000_steps():
 
     fresh = rollout(make(), 5)
     used = make()
+    used.reset(seed=6)
+    while not used.step(np.ones(1, np.float32))[2]:  # end the last episode in a collision
+        pass
+    np.testing.assert_array_equal(fresh, rollout(used, 5))  # no state left by the collision
     rollout(used, 9)  # an env that already ran other episodes
     np.testing.assert_array_equal(fresh, rollout(used, 5))
     assert not np.array_equal(fresh[:50], rollout(make(), 6)[:50])
