@@ -64,7 +64,11 @@ def run_local(
                     outcomes.append(outcome)
                     on_done(task, outcome)
         except KeyboardInterrupt:
+            # Stop the running runs too (their last checkpoint stays): leaving the ``with``
+            # would otherwise wait for them to finish.
             pool.shutdown(wait=False, cancel_futures=True)
+            for child in mp.active_children():
+                child.terminate()
             raise
     return outcomes
 
