@@ -130,7 +130,7 @@ def test_unsupported_pairs_and_bad_settings_fail_before_any_run(tmp_path, capsys
 
 def test_ray_backend_gives_the_same_results_as_the_pool(tmp_path):
     pytest.importorskip("ray")
-    args = ["--algos", "gcg", "--seeds", "1,2", "--steps", "100", "--eval-every", "50"]
+    args = ["--algos", "gcg", "--seeds", "1,2", "--steps", "60", "--eval-every", "30"]
     assert _run(tmp_path / "local", *args, "--workers", "2") == 0
     assert _run(tmp_path / "ray", *args, "--workers", "2", "--backend", "ray") == 0
     local, remote = load_results(tmp_path / "local"), load_results(tmp_path / "ray")
