@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 import os
 from collections import defaultdict
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import IO, Any
@@ -271,15 +271,29 @@ def _panels(envs: list[str]) -> tuple[Any, list[Any]]:
     return fig, axes[: len(envs)]
 
 
+def _panel_groups(
+    axes: list[Any], envs: list[str], algos: list[str], groups: dict[tuple[str, str], Group]
+) -> Iterator[tuple[Any, str, Group]]:
+    """``(axes of the env, algo, group)`` for every (env, algo) that has results."""
+    for ax, env in zip(axes, envs, strict=True):
+        for algo in algos:
+            if (env, algo) in groups:
+                yield ax, algo, groups[(env, algo)]
+
+
+def _label(axes: list[Any], ylabel: str) -> None:
+    for ax in axes:
+        ax.set_xlabel("env steps")
+        ax.set_ylabel(ylabel)
+        ax.legend(fontsize="small")
+
+
 def _plot_curves(
     groups: dict[tuple[str, str], Group], envs: list[str], algos: list[str], colors: dict[str, str]
 ) -> Any:
     fig, axes = _panels(envs)
-    for ax, env in zip(axes, envs, strict=True):
-        for algo in algos:
-            g = groups.get((env, algo))
-            if g is None or not g.steps.size:
-                continue
+    for ax, algo, g in _panel_groups(axes, envs, algos, groups):
+        if g.steps.size:
             center = [iqm(col) for col in g.curve.T]
             ax.plot(
                 g.steps, center, color=colors[algo], marker=".", label=f"{algo} (n={len(g.runs)})"
@@ -287,9 +301,7 @@ def _plot_curves(
             if len(g.runs) > 1:
                 low, high = np.array([bootstrap_ci([col]) for col in g.curve.T]).T
                 ax.fill_between(g.steps, low, high, color=colors[algo], alpha=0.2, linewidth=0)
-        ax.set_xlabel("env steps")
-        ax.set_ylabel("eval distance before collision [m]")
-        ax.legend(fontsize="small")
+    _label(axes, "eval distance before collision [m]")
     fig.suptitle("Learning curves: IQM across seeds, 95% bootstrap CI")
     return fig
 
@@ -298,30 +310,16 @@ def _plot_collisions(
     groups: dict[tuple[str, str], Group], envs: list[str], algos: list[str], colors: dict[str, str]
 ) -> Any:
     fig, axes = _panels(envs)
-    for ax, env in zip(axes, envs, strict=True):
-        for algo in algos:
-            g = groups.get((env, algo))
-            if g is None:
-                continue
-            grid = np.linspace(0, max(r["steps"] for r in g.runs), 201)
-            counts = np.array(
-                [np.searchsorted(np.sort(r["collision_steps"]), grid, side="right") for r in g.runs]
-            )
-            ax.plot(
-                grid, counts.mean(axis=0), color=colors[algo], label=f"{algo} (n={len(g.runs)})"
-            )
-            if len(g.runs) > 1:
-                ax.fill_between(
-                    grid,
-                    counts.min(axis=0),
-                    counts.max(axis=0),
-                    color=colors[algo],
-                    alpha=0.15,
-                    linewidth=0,
-                )
-        ax.set_xlabel("env steps")
-        ax.set_ylabel("cumulative training collisions")
-        ax.legend(fontsize="small")
+    for ax, algo, g in _panel_groups(axes, envs, algos, groups):
+        grid = np.linspace(0, max(r["steps"] for r in g.runs), 201)
+        counts = np.array(
+            [np.searchsorted(np.sort(r["collision_steps"]), grid, side="right") for r in g.runs]
+        )
+        ax.plot(grid, counts.mean(axis=0), color=colors[algo], label=f"{algo} (n={len(g.runs)})")
+        if len(g.runs) > 1:
+            low, high = counts.min(axis=0), counts.max(axis=0)
+            ax.fill_between(grid, low, high, color=colors[algo], alpha=0.15, linewidth=0)
+    _label(axes, "cumulative training collisions")
     fig.suptitle("Collisions during training: mean across seeds, min–max shaded")
     return fig
 
