@@ -26,7 +26,7 @@ import yaml
 from benchmarks.backends import BACKENDS
 from benchmarks.hyperparams import HYPERPARAMS_DIR, load_hyperparams, parse_overrides
 from benchmarks.registry import ALGOS, ENVS, check_supported
-from benchmarks.results import CorruptResultError, load_results
+from benchmarks.results import check_each, load_results
 from benchmarks.runner import RunTask, task_status
 
 __all__ = ["main"]
@@ -127,14 +127,7 @@ def _run(args: argparse.Namespace) -> int:
     from tqdm.auto import tqdm
 
     tasks = _plan(args)
-    statuses, errors = [], []
-    for task in tasks:
-        try:
-            statuses.append(task_status(task))
-        except CorruptResultError as error:
-            errors.append(str(error))
-    if errors:
-        raise CorruptResultError("nothing was run:\n  " + "\n  ".join(errors))
+    statuses = check_each(tasks, task_status, "nothing was run")
     todo = [t for t, status in zip(tasks, statuses, strict=True) if status != "complete"]
     counts = {s: statuses.count(s) for s in ("complete", "resume", "new")}
     print(

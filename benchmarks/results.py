@@ -14,13 +14,15 @@ from __future__ import annotations
 import json
 import os
 import shutil
+from collections.abc import Callable, Iterable
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 __all__ = [
     "SCHEMA",
     "CorruptResultError",
     "atomic_write_json",
+    "check_each",
     "checkpoint_dir",
     "load_result",
     "load_results",
@@ -28,6 +30,8 @@ __all__ = [
     "result_path",
 ]
 
+T = TypeVar("T")
+R = TypeVar("R")
 SCHEMA = "gcg-bench/1"
 _FIELDS: dict[str, type | tuple[type, ...]] = {
     "schema": str,
@@ -109,6 +113,22 @@ def _check(data: Any, path: Path) -> dict[str, Any]:
     return data
 
 
+def check_each(items: Iterable[T], check: Callable[[T], R], headline: str) -> list[R]:
+    """``check(item)`` for every item, so that one pass reports every bad file.
+
+    :raises CorruptResultError: ``headline`` and the message of every failed check.
+    """
+    values, errors = [], []
+    for item in items:
+        try:
+            values.append(check(item))
+        except CorruptResultError as error:
+            errors.append(str(error))
+    if errors:
+        raise CorruptResultError(f"{headline}:\n  " + "\n  ".join(errors))
+    return values
+
+
 def load_result(path: Path) -> dict[str, Any]:
     """Read and check one result file.
 
@@ -131,14 +151,5 @@ def load_results(out: Path) -> list[dict[str, Any]]:
     paths = sorted(Path(out).glob("*/*/seed_*.json"))
     if not paths:
         raise FileNotFoundError(f"no results under {out} (expected <env>/<algo>/seed_<n>.json)")
-    results, errors = [], []
-    for path in paths:
-        try:
-            results.append(load_result(path))
-        except CorruptResultError as error:
-            errors.append(str(error))
-    if errors:
-        raise CorruptResultError(
-            "corrupt result file(s), delete or fix them to go on:\n  " + "\n  ".join(errors)
-        )
+    results = check_each(paths, load_result, "corrupt result file(s), delete or fix them to go on")
     return sorted(results, key=lambda r: (r["env"], r["algo"], r["seed"]))
