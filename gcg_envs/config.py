@@ -186,6 +186,26 @@ SCHEMA: dict[str, Any] = {
             0.0, "", "subtracted from the reward on a collision step", _real(-1e6, 1e6)
         ),
     },
+    "forest": {
+        "trees": Param(
+            40, "trees", "GCGForest3D-v0 only: tree trunks placed at every reset", _integer(0, 300)
+        ),
+        "min_diameter": Param(
+            0.3, "m", "GCGForest3D-v0 only: thinnest trunk diameter", _real(0.05, 3.0)
+        ),
+        "max_diameter": Param(
+            0.8, "m", "GCGForest3D-v0 only: thickest trunk diameter", _real(0.05, 3.0)
+        ),
+        "half_size": Param(
+            20.0,
+            "m",
+            "GCGForest3D-v0 only: half side of the fenced square forest, centred on the origin",
+            _real(5.0, 100.0),
+        ),
+        "max_yaw_rate": Param(
+            60.0, "deg/s", "GCGForest3D-v0 only: yaw rate at steering action +-1", _real(1.0, 360.0)
+        ),
+    },
     "backup": {
         "speed": Param(
             1.0, "m/s", "lifelong mode: reverse speed after a collision", _real(0.0, 10.0)
@@ -273,6 +293,12 @@ def validate_config(config: Mapping[str, Any]) -> None:
         raise ValueError(
             f"config['clutter']['min_size'] = {clutter['min_size']!r} is not allowed: must be "
             f"<= config['clutter']['max_size'] = {clutter['max_size']!r}"
+        )
+    forest = config["forest"]
+    if forest["min_diameter"] > forest["max_diameter"]:
+        raise ValueError(
+            f"config['forest']['min_diameter'] = {forest['min_diameter']!r} is not allowed: must "
+            f"be <= config['forest']['max_diameter'] = {forest['max_diameter']!r}"
         )
     car = config["car"]
     if car["wheelbase"] > car["length"]:
