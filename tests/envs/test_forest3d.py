@@ -14,7 +14,7 @@ from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 from gcg_envs.forest3d import generate_forest
 from gcg_envs.hallway import INFO_KEYS
-from tests.envs.test_hallway3d import one_torch_thread, soak  # noqa: F401  (fixture)
+from tests.envs.test_hallway3d import learn_a_little, one_torch_thread, soak  # noqa: F401
 
 ID = "GCGForest3D-v0"
 DEPTH = {"observation": {"type": "depth"}}
@@ -181,23 +181,4 @@ def test_hundred_thousand_random_steps(config):
 
 @pytest.mark.usefixtures("one_torch_thread")
 def test_gcg_learns_a_little():
-    from gcg_agent import GCG
-
-    env = make()
-    model = GCG(
-        "CnnPolicy",
-        env,
-        preset="collision",
-        horizon=4,
-        num_samples=16,
-        target_num_samples=8,
-        learning_starts=40,
-        batch_size=8,
-        buffer_size=1000,
-        seed=0,
-        device="cpu",
-    ).learn(100)
-    assert model.num_timesteps == 100 and model._n_updates > 0
-    assert np.isfinite(model.logger.name_to_value["train/loss"])
-    action, _ = model.predict(env.reset(seed=0)[0], deterministic=True)
-    assert env.action_space.contains(action.astype(np.float32))
+    learn_a_little(ID)

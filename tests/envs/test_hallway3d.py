@@ -315,11 +315,11 @@ def one_torch_thread():
     torch.set_num_threads(threads)
 
 
-@pytest.mark.usefixtures("one_torch_thread")
-def test_gcg_learns_a_little():
+def learn_a_little(env_id: str) -> None:
+    """A tiny GCG run trains, and its planner returns an action of the space."""
     from gcg_agent import GCG
 
-    env = make()
+    env = gym.make(env_id)
     model = GCG(
         "CnnPolicy",
         env,
@@ -337,3 +337,8 @@ def test_gcg_learns_a_little():
     assert np.isfinite(model.logger.name_to_value["train/loss"])
     action, _ = model.predict(env.reset(seed=0)[0], deterministic=True)
     assert env.action_space.contains(action.astype(np.float32))
+
+
+@pytest.mark.usefixtures("one_torch_thread")
+def test_gcg_learns_a_little():
+    learn_a_little(ID)
