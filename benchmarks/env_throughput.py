@@ -112,7 +112,8 @@ def run(
 ) -> list[Result]:
     """Time every env id ``repeats`` times, round-robin so that noise hits all alike."""
     envs = {env_id: _make(env_id) for env_id in env_ids}
-    budget = {env_id: steps if env_id in gcg_envs.ENV_IDS else peer_steps for env_id in env_ids}
+    ours = {**gcg_envs.ENV_IDS, **gcg_envs.ENV_IDS_3D}
+    budget = {env_id: steps if env_id in ours else peer_steps for env_id in env_ids}
     for env_id, env in envs.items():  # warm-up: imports, compiled kernels, caches
         time_steps(env, min(200, budget[env_id]), seed=0)
     runs: dict[str, list[float]] = {env_id: [] for env_id in env_ids}
@@ -214,7 +215,8 @@ def main(argv: list[str] | None = None) -> list[Result]:
         if value < 1:
             parser.error(f"{name} must be a positive integer, got {value}")
 
-    env_ids = list(gcg_envs.ENV_IDS) + ([] if args.no_peers else available_peers())
+    env_ids = [*gcg_envs.ENV_IDS, *gcg_envs.ENV_IDS_3D]
+    env_ids += [] if args.no_peers else available_peers()
     results = run(env_ids, args.steps, args.peer_steps, args.repeats, memory=not args.no_memory)
     batched, per_ray = ray_rates()
     stamp = dt.date.today().isoformat()
