@@ -81,6 +81,20 @@ def matmul_peak(size: int = 1024, repeats: int = 10) -> float:
     return 2.0 * size**3 / (best / 1e3)
 
 
+def machine() -> str:
+    """This machine in words: processor and core count."""
+    return f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores"
+
+
+def print_header(benchmark: str, threads: int, argv: list[str] | None) -> None:
+    """The two comment lines every latency table starts with: date, machine, command."""
+    print(
+        f"# {benchmark.replace('_', ' ')}, {dt.date.today().isoformat()}, {machine()}, "
+        f"{threads} threads, torch {th.__version__}"
+    )
+    print(f"# command: python -m benchmarks.{benchmark} {' '.join(argv or [])}".rstrip())
+
+
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--num-samples", type=int, default=4096)
@@ -112,7 +126,7 @@ def main(argv: list[str] | None = None) -> dict:
     achieved = flops / (plan_ms / 1e3)
     result = {
         "date": dt.date.today().isoformat(),
-        "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
+        "machine": machine(),
         "threads": args.threads,
         "num_samples": args.num_samples,
         "horizon": args.horizon,
@@ -126,11 +140,7 @@ def main(argv: list[str] | None = None) -> dict:
         "gcg_nav": gcg_envs.__version__,
         "torch": th.__version__,
     }
-    print(
-        f"# planner latency, {result['date']}, {result['machine']}, {args.threads} threads, "
-        f"torch {th.__version__}"
-    )
-    print(f"# command: python -m benchmarks.planner_latency {' '.join(argv or [])}".rstrip())
+    print_header("planner_latency", args.threads, argv)
     print(
         "| K | H | ms per plan (median) | GFLOP per plan | achieved GFLOP/s | matmul peak "
         "GFLOP/s | fraction of peak | plain nn.LSTM ms |"

@@ -32,6 +32,8 @@ from stable_baselines3.common.buffers import BaseBuffer, ReplayBuffer
 from stable_baselines3.common.preprocessing import get_action_dim, is_image_space
 from stable_baselines3.common.vec_env import VecNormalize
 
+from gcg_agent.uncertainty import bootstrap_counts
+
 __all__ = ["SequenceReplayBuffer", "SequenceSamples"]
 
 
@@ -49,6 +51,8 @@ class SequenceSamples(NamedTuple):
     :param bootstrap_valid: 1 unless the episode terminated within those ``n`` steps, (B,).
     :param value_masks: 1 where the value target is known, (B,): 0 only for windows cut by a
         training restart (the env was reset mid-episode, so the next observation is unknown).
+    :param member_weights: the window's bootstrap counts per ensemble member, (B, members)
+        float32 (None without an ensemble).
     """
 
     observations: th.Tensor
@@ -60,6 +64,7 @@ class SequenceSamples(NamedTuple):
     bootstrap_steps: th.Tensor | None
     bootstrap_valid: th.Tensor | None
     value_masks: th.Tensor | None
+    member_weights: th.Tensor | None = None
 
 
 class SequenceReplayBuffer(ReplayBuffer):
@@ -81,6 +86,9 @@ class SequenceReplayBuffer(ReplayBuffer):
     :param collision_key: the info key holding the collision label, e.g. ``"crashed"``.
     :param dedup_frames: store stacked image frames once (only for image spaces).
     :param frame_channels: channels per frame in a stacked image (1 for grayscale).
+    :param ensemble_size: members of a bootstrap ensemble; above 1 every transition stores one
+        Poisson(1) count per member (:func:`~gcg_agent.uncertainty.bootstrap_counts`), returned
+        as ``member_weights`` of the windows that start there.
     """
 
     def __init__(
@@ -97,6 +105,7 @@ class SequenceReplayBuffer(ReplayBuffer):
         collision_key: str = "collision",
         dedup_frames: bool = True,
         frame_channels: int = 1,
+        ensemble_size: int = 1,
     ) -> None:
         if not isinstance(observation_space, spaces.Box):
             raise ValueError(f"GCG needs a Box observation space, got {observation_space}")
@@ -139,6 +148,13 @@ class SequenceReplayBuffer(ReplayBuffer):
         self.terminated = np.zeros((n, e), dtype=bool)
         self.ends = np.zeros((n, e), dtype=bool)
         self.age = np.zeros((n, e), dtype=np.int64)  # steps since the episode's first obs
+        self.ensemble_size = ensemble_size
+        self.member_counts = np.zeros((n, e, ensemble_size if ensemble_size > 1 else 0), np.uint8)
+        # Seeded from numpy's global stream, which SB3 seeds; saved with the buffer. Without an
+        # ensemble nothing is drawn, so the global stream is the same as without this feature.
+        self._bootstrap_rng = (
+            np.random.default_rng(np.random.randint(2**31)) if ensemble_size > 1 else None
+        )
         # Sparse full observations, keyed by position then env, so that overwriting a position
         # drops its entries in O(1): next observations at truncations, and episode-start stacks
         # that are not the first frame repeated.
@@ -161,6 +177,7 @@ class SequenceReplayBuffer(ReplayBuffer):
             self.terminated,
             self.ends,
             self.age,
+            self.member_counts,
         )
         return sum(a.nbytes for a in arrays)
 
@@ -223,6 +240,10 @@ class SequenceReplayBuffer(ReplayBuffer):
         self.ends[pos] = done
         self.terminated[pos] = done & ~timeout
         self.age[pos] = ages
+        if self._bootstrap_rng is not None:
+            self.member_counts[pos] = bootstrap_counts(
+                self._bootstrap_rng, (self.n_envs,), self.ensemble_size
+            )
         next_obs = np.asarray(next_obs).reshape((self.n_envs, *self.obs_shape))
         for env in np.flatnonzero(done & timeout):
             self.final_observations.setdefault(pos, {})[int(env)] = next_obs[env].copy()
@@ -314,7 +335,10 @@ class SequenceReplayBuffer(ReplayBuffer):
         boot: list[th.Tensor | None] = [None, None, None, None]
         if self.bootstrap_steps:
             boot = self._bootstrap(t, env, steps)
-        return SequenceSamples(*tensors, *boot)  # type: ignore[arg-type]
+        weights = None
+        if self.ensemble_size > 1:
+            weights = self.to_torch(self.member_counts[t, env].astype(np.float32))
+        return SequenceSamples(*tensors, *boot, weights)  # type: ignore[arg-type]
 
     def _bootstrap(
         self, t: np.ndarray, env: np.ndarray, steps: np.ndarray

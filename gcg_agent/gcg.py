@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from typing import Any, ClassVar, TypeVar
 
 import numpy as np
@@ -15,6 +16,7 @@ from torch.nn import functional
 
 from gcg_agent.buffers import SequenceReplayBuffer, SequenceSamples
 from gcg_agent.policies import CnnPolicy, GCGPolicy, MlpPolicy
+from gcg_agent.uncertainty import GCGEnsemble
 
 __all__ = ["GCG", "PRESETS", "PiecewiseSchedule"]
 
@@ -98,6 +100,19 @@ class GCG(OffPolicyAlgorithm):
     :param collision_key: the info key of the collision label (highway-env: ``"crashed"``).
     :param value_weight: weight of b-hat in the hybrid objective.
     :param speed_weight: planning reward per unit of normalised speed command (0: off).
+    :param ensemble_size: B, collision models each trained on its own bootstrap resample of the
+        replay data (Kahn et al. 2017, https://arxiv.org/abs/1702.01182; 1: one model, the GCG
+        paper). Ensembles, dropout, risk margins and ``speed_cost`` need the collision objective.
+    :param dropout: drop probability before the last layer of the y-hat heads, kept on when
+        planning (0: none).
+    :param mc_samples: M, dropout passes per member when planning (needs ``dropout > 0``).
+    :param risk_lambda: lambda_STD >= 0: plan with the risk-averse collision probability
+        sigmoid(E[f] + lambda_STD * std(f)) over members and passes (0: sigmoid(E[f])).
+    :param risk_const: lambda_CONST >= 0: a constant margin instead of the spread (ablation).
+    :param speed_cost: plan with ``C = C_task + risk * C_coll(v)`` instead of minus the summed
+        collision probability: a dict of :class:`~gcg_agent.uncertainty.SpeedCost` fields
+        (``speed_range`` [m/s], read from the env's ``config["action"]["speed_range"]`` when
+        missing; ``target_speed``, ``task_weight``, ``collision_weight``, ``power``).
     :param replay_buffer_kwargs: extra ``SequenceReplayBuffer`` settings (``dedup_frames``,
         ``frame_channels``).
     :param policy_kwargs: extra ``GCGPolicy`` settings (network sizes, features extractor...).
@@ -141,6 +156,12 @@ class GCG(OffPolicyAlgorithm):
         collision_key: str = "collision",
         value_weight: float = 1.0,
         speed_weight: float = 0.0,
+        ensemble_size: int = 1,
+        dropout: float = 0.0,
+        mc_samples: int = 1,
+        risk_lambda: float = 0.0,
+        risk_const: float = 0.0,
+        speed_cost: dict[str, Any] | None = None,
         replay_buffer_kwargs: dict[str, Any] | None = None,
         policy_kwargs: dict[str, Any] | None = None,
         stats_window_size: int = 100,
@@ -163,9 +184,23 @@ class GCG(OffPolicyAlgorithm):
             ("batch_size", batch_size, 1),
             ("target_update_interval", target_update_interval, 1),
             ("target_num_samples", target_num_samples, 1),
+            ("ensemble_size", ensemble_size, 1),
+            ("mc_samples", mc_samples, 1),
         ):
             if not isinstance(value, (int, np.integer)) or value < low:
                 raise ValueError(f"{name} = {value!r} is not allowed: must be an integer >= {low}")
+        self._check_uncertainty(ensemble_size, dropout, mc_samples, risk_lambda, risk_const)
+        if (ensemble_size > 1 or dropout or risk_lambda or risk_const or speed_cost) and (
+            self.objective != "collision" or self.bootstrap
+        ):
+            raise ValueError(
+                "ensemble_size, dropout, risk_lambda, risk_const and speed_cost are settings of "
+                f"the collision objective without bootstrap, got objective = {self.objective!r}, "
+                f"bootstrap = {self.bootstrap} (preset {preset!r})"
+            )
+        self.ensemble_size, self.dropout, self.mc_samples = int(ensemble_size), dropout, mc_samples
+        self.risk_lambda, self.risk_const = float(risk_lambda), float(risk_const)
+        self.speed_cost = speed_cost
         if self.objective in ("value", "hybrid") and not self.bootstrap:
             raise ValueError(
                 f"objective = {self.objective!r} plans with b-hat, which is only "
@@ -183,6 +218,7 @@ class GCG(OffPolicyAlgorithm):
             "horizon": self.horizon,
             "collision_key": collision_key,
             "bootstrap_steps": self.horizon if self.bootstrap else 0,
+            "ensemble_size": self.ensemble_size,
             **(replay_buffer_kwargs or {}),
         }
         super().__init__(
@@ -212,6 +248,7 @@ class GCG(OffPolicyAlgorithm):
             self._setup_model()
 
     def _setup_model(self) -> None:
+        self.speed_cost = self._speed_cost_with_range()
         self.policy_kwargs = {
             "horizon": self.horizon,
             "num_samples": self.num_samples,
@@ -221,6 +258,12 @@ class GCG(OffPolicyAlgorithm):
             "value_weight": self.value_weight,
             "speed_weight": self.speed_weight,
             "use_target": self.bootstrap,
+            "ensemble_size": self.ensemble_size,
+            "dropout": self.dropout,
+            "mc_samples": self.mc_samples,
+            "risk_lambda": self.risk_lambda,
+            "risk_const": self.risk_const,
+            "speed_cost": self.speed_cost,
             **self.policy_kwargs,
         }
         super()._setup_model()
@@ -233,6 +276,100 @@ class GCG(OffPolicyAlgorithm):
         )
         self.exploration_schedule = PiecewiseSchedule(self._exploration_points or default)
         self.exploration_rate = self.exploration_schedule(self.num_timesteps)
+
+    @staticmethod
+    def _check_uncertainty(
+        ensemble_size: int, dropout: float, mc_samples: int, risk_lambda: float, risk_const: float
+    ) -> None:
+        if not (isinstance(dropout, (int, float)) and 0.0 <= dropout < 1.0):
+            raise ValueError(f"dropout = {dropout!r} is not allowed: must be a number in [0, 1)")
+        if mc_samples > 1 and not dropout:
+            raise ValueError(
+                f"mc_samples = {mc_samples} needs dropout > 0: without dropout every pass "
+                "gives the same prediction"
+            )
+        for name, value in (("risk_lambda", risk_lambda), ("risk_const", risk_const)):
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} = {value!r} is not allowed: must be a finite number >= 0")
+        if risk_lambda and ensemble_size == 1 and not dropout:
+            raise ValueError(
+                f"risk_lambda = {risk_lambda} weights the spread of an ensemble or of dropout "
+                "passes: set ensemble_size > 1 or dropout > 0"
+            )
+
+    def _speed_cost_with_range(self) -> dict[str, Any] | None:
+        """``speed_cost`` with its ``speed_range`` read from the env's config when missing."""
+        if self.speed_cost is None or "speed_range" in self.speed_cost:
+            return self.speed_cost
+        found = None
+        if self.env is not None:
+            try:
+                found = self.env.get_attr("config")[0]["action"]["speed_range"]
+            except (AttributeError, KeyError, TypeError):
+                found = None
+        if found is None:
+            raise ValueError(
+                "speed_cost has no 'speed_range' and the env's config['action']['speed_range'] "
+                "is not set: pass speed_cost={'speed_range': [min, max], ...} in m/s, or make "
+                "the env with config={'action': {'type': 'continuous', 'speed_range': [...]}}"
+            )
+        return {**self.speed_cost, "speed_range": list(found)}
+
+    def collision_estimates(
+        self, observation: np.ndarray, action_sequences: np.ndarray
+    ) -> dict[str, np.ndarray]:
+        """Collision estimates of action sequences from one observation.
+
+        :param observation: one observation of the env's observation space.
+        :param action_sequences: (n, H, action_dim) actions of the env's action space (Box:
+            in its bounds; Discrete: (n, H) or (n, H, 1) integer actions).
+        :return: ``mean`` = sigmoid(E[f]), ``std`` = sqrt(Var[f]) of the pre-sigmoid outputs
+            over members and dropout passes, ``risk`` = sigmoid(E[f] + risk_lambda * std +
+            risk_const); each (n, H). Dropout passes use the deterministic planning seed.
+        """
+        sequences = self._model_actions(np.asarray(action_sequences))
+        self.policy.set_training_mode(False)
+        obs_tensor, vectorized = self.policy.obs_to_tensor(np.asarray(observation))
+        if vectorized:
+            raise ValueError(
+                f"observation has shape {np.shape(observation)}: collision_estimates takes one "
+                f"observation of the env's observation space {self.observation_space}"
+            )
+        with th.no_grad():
+            state = self.policy.encode(obs_tensor)
+            found = self.policy.estimates(state, sequences[None], self.policy.dropout_scales(True))
+        return {key: value[0].cpu().numpy() for key, value in found.items()}
+
+    def _model_actions(self, sequences: np.ndarray) -> th.Tensor:
+        """Env actions (n, H, A) as the model's float actions, checked against the space."""
+        space = self.action_space
+        if isinstance(space, spaces.Discrete):
+            if sequences.ndim == 2:
+                sequences = sequences[..., None]
+            ok = (
+                sequences.ndim == 3
+                and sequences.shape[1:] == (self.horizon, 1)
+                and np.issubdtype(sequences.dtype, np.integer)
+                and bool(np.all((sequences >= 0) & (sequences < space.n)))
+            )
+            allowed = f"integers in [0, {space.n - 1}] of shape (n, {self.horizon}[, 1])"
+            scaled = sequences.astype(np.float32)
+        else:
+            assert isinstance(space, spaces.Box)
+            low, high = space.low, space.high
+            ok = (
+                sequences.ndim == 3
+                and sequences.shape[1:] == (self.horizon, *space.shape)
+                and bool(np.all((sequences >= low) & (sequences <= high)))
+            )
+            allowed = f"shape (n, {self.horizon}, {space.shape[0]}) in [{low}, {high}]"
+            scaled = self.policy.scale_action(sequences) if ok else sequences
+        if not ok or len(sequences) == 0:
+            raise ValueError(
+                f"action_sequences of shape {sequences.shape} and dtype {sequences.dtype} are "
+                f"not allowed: must be a non-empty array of {allowed}"
+            )
+        return th.as_tensor(np.asarray(scaled, dtype=np.float32), device=self.device)
 
     # ---- acting ------------------------------------------------------------------------------
     def _sample_action(
@@ -312,7 +449,27 @@ class GCG(OffPolicyAlgorithm):
             (batch, self.target_num_samples), self.policy.generator(False), self.device
         )
 
+    def _ensemble_loss(self, data: SequenceSamples) -> tuple[th.Tensor, dict[str, float]]:
+        """Sum over members of each member's cross-entropy on its bootstrap resample (the
+        stored Poisson counts weight the windows; without them, dropout alone: weight 1)."""
+        logits = self.policy.member_logits(data.observations, data.actions)  # (B, N, H)
+        bce = functional.binary_cross_entropy_with_logits(
+            logits, data.labels.expand_as(logits), reduction="none"
+        )
+        weights = data.masks[None]
+        if data.member_weights is not None:
+            weights = weights * data.member_weights.t()[:, :, None]
+        member_losses = (bce * weights).sum(dim=(1, 2)) / weights.sum(dim=(1, 2)).clamp_min(1.0)
+        predicted = (logits.mean(dim=0) > 0).float()
+        accuracy = ((predicted == data.labels).float() * data.masks).sum()
+        return member_losses.sum(), {
+            "train/collision_loss": member_losses.mean().item(),
+            "train/collision_accuracy": (accuracy / data.masks.sum().clamp_min(1)).item(),
+        }
+
     def _loss(self, data: SequenceSamples) -> tuple[th.Tensor, dict[str, float]]:
+        if isinstance(self.policy.model, GCGEnsemble):
+            return self._ensemble_loss(data)
         y_hat, b_hat = self.policy.evaluate(data.observations, data.actions)
         logs: dict[str, float] = {}
         loss = th.zeros((), device=self.device)

@@ -28,6 +28,7 @@ from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 
 from gcg_agent.planners import Planner, make_planner
+from gcg_agent.uncertainty import GCGEnsemble, SpeedCost, risk_estimates
 
 __all__ = ["OBJECTIVES", "CnnPolicy", "GCGModel", "GCGPolicy", "MlpPolicy"]
 
@@ -45,6 +46,7 @@ class GCGModel(nn.Module):
     :param rnn_units: LSTM hidden size; its initial (h, c) comes from the observation encoding.
     :param head_net_arch: hidden sizes of the y-hat and b-hat heads.
     :param activation_fn: activation between layers.
+    :param dropout: drop probability before the last layer of the y-hat head (0: none).
     """
 
     def __init__(
@@ -56,6 +58,7 @@ class GCGModel(nn.Module):
         rnn_units: int = 64,
         head_net_arch: list[int] | None = None,
         activation_fn: type[nn.Module] = nn.ReLU,
+        dropout: float = 0.0,
     ) -> None:
         super().__init__()
         head_net_arch = [32] if head_net_arch is None else head_net_arch
@@ -73,7 +76,10 @@ class GCGModel(nn.Module):
         self.action_net = nn.Sequential(*create_mlp(action_in, -1, action_net_arch, activation_fn))
         action_out = action_net_arch[-1] if action_net_arch else action_in
         self.rnn = nn.LSTM(action_out, rnn_units, batch_first=True)
-        self.y_head = nn.Sequential(*create_mlp(rnn_units, 1, head_net_arch, activation_fn))
+        y_layers = create_mlp(rnn_units, 1, head_net_arch, activation_fn)
+        if dropout:
+            y_layers.insert(len(y_layers) - 1, nn.Dropout(dropout))
+        self.y_head = nn.Sequential(*y_layers)
         self.b_head = nn.Sequential(*create_mlp(rnn_units, 1, head_net_arch, activation_fn))
         self.rnn_units = rnn_units
 
@@ -171,6 +177,16 @@ class GCGPolicy(BasePolicy):
     :param optimizer_class: optimizer (Adam).
     :param optimizer_kwargs: its keyword arguments.
     :param planner_seed: seed of the planner's samples for ``deterministic=True``.
+    :param ensemble_size: B, collision models trained on their own bootstrap resamples (1: one
+        model, the GCG paper). B > 1 or ``dropout > 0`` makes the model a ``GCGEnsemble``.
+    :param dropout: drop probability before the last layer of the y-hat heads (0: none).
+    :param mc_samples: M, dropout passes per member at planning time (1 when ``dropout`` is 0).
+    :param risk_lambda: lambda_STD >= 0: plan with sigmoid(E[f] + lambda_STD * std) of the
+        pre-sigmoid outputs f over members and passes (0: sigmoid(E[f])).
+    :param risk_const: lambda_CONST >= 0: a constant margin added to E[f] instead (ablation).
+    :param speed_cost: plan with the speed-dependent cost of
+        :class:`~gcg_agent.uncertainty.SpeedCost` (a dict of its fields) instead of minus the
+        summed collision probability; needs a Box action whose second entry is the speed.
     """
 
     def __init__(
@@ -197,6 +213,12 @@ class GCGPolicy(BasePolicy):
         optimizer_class: type[th.optim.Optimizer] = th.optim.Adam,
         optimizer_kwargs: dict[str, Any] | None = None,
         planner_seed: int = 0,
+        ensemble_size: int = 1,
+        dropout: float = 0.0,
+        mc_samples: int = 1,
+        risk_lambda: float = 0.0,
+        risk_const: float = 0.0,
+        speed_cost: dict[str, Any] | None = None,
     ) -> None:
         if features_extractor_class is NatureCNN and features_extractor_kwargs is None:
             features_extractor_kwargs = {"features_dim": 256}
@@ -221,6 +243,17 @@ class GCGPolicy(BasePolicy):
                 f"speed_weight = {speed_weight} needs a Box action space whose "
                 f"second entry is the speed, got {action_space}"
             )
+        if speed_cost is not None and not (
+            isinstance(action_space, spaces.Box) and action_space.shape[0] >= 2
+        ):
+            raise ValueError(
+                f"speed_cost needs a Box action space whose second entry is the speed, got "
+                f"{action_space}"
+            )
+        self.ensemble_size, self.dropout, self.mc_samples = ensemble_size, dropout, mc_samples
+        self.risk_lambda, self.risk_const = risk_lambda, risk_const
+        self.speed_cost = None if speed_cost is None else dict(speed_cost)
+        self.cost = None if speed_cost is None else SpeedCost.from_kwargs(self.speed_cost)
         if net_arch is None:
             net_arch = [128] if features_extractor_class is NatureCNN else [256, 128]
         self.horizon, self.num_samples = horizon, num_samples
@@ -239,15 +272,29 @@ class GCGPolicy(BasePolicy):
         self._generator: th.Generator | None = None
         self._build(lr_schedule)
 
-    def _make_model(self) -> GCGModel:
-        return GCGModel(
-            self.make_features_extractor(),
-            self.action_space,
-            self.net_arch,
-            self.action_net_arch,
-            self.rnn_units,
-            self.head_net_arch,
-            self.activation_fn,
+    def _make_model(self) -> GCGModel | GCGEnsemble:
+        def member() -> GCGModel:
+            return GCGModel(
+                self.make_features_extractor(),
+                self.action_space,
+                self.net_arch,
+                self.action_net_arch,
+                self.rnn_units,
+                self.head_net_arch,
+                self.activation_fn,
+                self.dropout,
+            )
+
+        if self.ensemble_size == 1 and not self.dropout:
+            return member()
+        return GCGEnsemble([member() for _ in range(self.ensemble_size)], self.dropout)
+
+    @property
+    def uses_estimates(self) -> bool:
+        """Whether planning scores risk estimates (ensemble, dropout, margins or speed cost)
+        rather than the plain sigmoid of one model's y-hat."""
+        return isinstance(self.model, GCGEnsemble) or bool(
+            self.risk_lambda or self.risk_const or self.cost
         )
 
     def _build(self, lr_schedule: Schedule) -> None:
@@ -281,17 +328,38 @@ class GCGPolicy(BasePolicy):
             features_extractor_kwargs=self.features_extractor_kwargs,
             normalize_images=self.normalize_images,
             planner_seed=self.planner_seed,
+            ensemble_size=self.ensemble_size,
+            dropout=self.dropout,
+            mc_samples=self.mc_samples,
+            risk_lambda=self.risk_lambda,
+            risk_const=self.risk_const,
+            speed_cost=self.speed_cost,
         )
         return data
 
     # ---- model evaluation ------------------------------------------------------------------
-    def encode(self, obs: PyTorchObs, model: GCGModel | None = None) -> tuple[th.Tensor, th.Tensor]:
-        """Initial LSTM state of ``model`` (default: the online model) for observations."""
+    def encode(
+        self, obs: PyTorchObs, model: GCGModel | GCGEnsemble | None = None
+    ) -> tuple[th.Tensor, th.Tensor]:
+        """Initial LSTM state of ``model`` (default: the online model) for observations (N, ...):
+        (h0, c0), each (N, U), or (B, N, U) for an ensemble of B members."""
         model = self.model if model is None else model
         inputs = preprocess_obs(obs, self.observation_space, self.normalize_images)
         if model.channels_last and inputs.dim() == 4:
             inputs = inputs.contiguous(memory_format=th.channels_last)
+        if isinstance(model, GCGEnsemble):
+            states = [m.encode(m.features_extractor(inputs)) for m in model.members]
+            return th.stack([s[0] for s in states]), th.stack([s[1] for s in states])
         return model.encode(model.features_extractor(inputs))
+
+    def member_logits(self, obs: PyTorchObs, actions: th.Tensor) -> th.Tensor:
+        """Training forward of every ensemble member: collision logits (B, N, H) for
+        observations (N, ...) and actions (N, H, A), dropout as in the current mode."""
+        assert isinstance(self.model, GCGEnsemble)
+        h0, c0 = self.encode(obs)
+        return th.stack(
+            [m.unroll(h0[i], c0[i], actions)[0] for i, m in enumerate(self.model.members)]
+        )
 
     def evaluate(
         self, obs: PyTorchObs, actions: th.Tensor, model: GCGModel | None = None
@@ -301,13 +369,51 @@ class GCGPolicy(BasePolicy):
         h0, c0 = self.encode(obs, model)
         return model.unroll(h0, c0, actions)
 
+    def estimates(
+        self, state: tuple[th.Tensor, th.Tensor], candidates: th.Tensor, scales: th.Tensor | None
+    ) -> dict[str, th.Tensor]:
+        """Collision ``mean``, ``std`` and ``risk`` (N, K, H) of candidates (N, K, H, A) from the
+        encodings of N observations; ``scales`` are the ensemble's dropout scales."""
+        batch, k = candidates.shape[:2]
+        flat = candidates.reshape(batch * k, *candidates.shape[2:])
+        h0, c0 = state
+        if isinstance(self.model, GCGEnsemble):
+            assert scales is not None
+            if batch > 1:
+                h0, c0 = (s.repeat_interleave(k, dim=1) for s in state)
+            logits = self.model.rollout_logits(h0, c0, flat, scales).flatten(0, 1)
+        else:
+            if batch > 1:
+                h0, c0 = (s.repeat_interleave(k, dim=0) for s in state)
+            logits = self.model.rollout(h0, c0, flat, values=False)[0][None]
+        found = risk_estimates(logits, self.risk_lambda, self.risk_const)
+        return {key: value.reshape(batch, k, -1) for key, value in found.items()}
+
+    def dropout_scales(self, deterministic: bool) -> th.Tensor | None:
+        """The M dropout passes of one plan (None without an ensemble); deterministic plans
+        draw them from their own fixed seed, so that a plan stays a function of the obs."""
+        if not isinstance(self.model, GCGEnsemble):
+            return None
+        generator = (
+            th.Generator(device=self.device).manual_seed(self.planner_seed + 2)
+            if deterministic
+            else self.generator(False)
+        )
+        return self.model.dropout_scales(self.mc_samples, generator, self.device)
+
     def score_sequences(
         self,
         state: tuple[th.Tensor, th.Tensor],
         candidates: th.Tensor,
         model: GCGModel | None = None,
+        scales: th.Tensor | None = None,
     ) -> th.Tensor:
         """Planning objective of candidates (B, K, H, A) from encodings (B, U): (B, K)."""
+        if model is None and self.uses_estimates:
+            risk = self.estimates(state, candidates, scales)["risk"]
+            if self.cost is not None:
+                return -self.cost(candidates[..., 1], risk)
+            return -risk.sum(dim=-1)
         model = self.model if model is None else model
         batch, k = candidates.shape[:2]
         h0, c0 = state if batch == 1 else (s.repeat_interleave(k, dim=0) for s in state)
@@ -348,10 +454,11 @@ class GCGPolicy(BasePolicy):
         an observation's plan does not depend on the others in the batch.
         """
         state = self.encode(obs)
-        batch = state[0].shape[0]
+        scales = self.dropout_scales(deterministic)
+        batch = state[0].shape[-2]
         if not deterministic or batch == 1:
             return self.planner.plan(
-                lambda c: self.score_sequences(state, c),
+                lambda c: self.score_sequences(state, c, scales=scales),
                 batch,
                 self.generator(deterministic),
                 self.device,
@@ -359,9 +466,9 @@ class GCGPolicy(BasePolicy):
             )
         plans, states = [], []
         for row in range(batch):
-            row_state = (state[0][row : row + 1], state[1][row : row + 1])
+            row_state = (state[0][..., row : row + 1, :], state[1][..., row : row + 1, :])
             best, new_state = self.planner.plan(
-                lambda c, s=row_state: self.score_sequences(s, c),
+                lambda c, s=row_state: self.score_sequences(s, c, scales=scales),
                 1,
                 self.generator(True),
                 self.device,

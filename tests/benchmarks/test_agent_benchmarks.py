@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 
-from benchmarks import learn_gcg, planner_latency
+from benchmarks import ensemble_latency, learn_gcg, planner_latency
 
 
 def test_planner_latency_reports_ms_flops_and_peak(tmp_path, capsys):
@@ -30,6 +30,18 @@ def test_planner_latency_reports_ms_flops_and_peak(tmp_path, capsys):
     assert result["plan_gflop"] > expected  # plus the encoder
     assert json.loads(out.read_text())["num_samples"] == 64
     assert "| 64 | 4 |" in capsys.readouterr().out
+
+
+def test_ensemble_latency_times_both_models_in_one_run(tmp_path, capsys):
+    out = tmp_path / "ensemble.json"
+    result = ensemble_latency.main(
+        "--num-samples 32 --horizon 4 --members 2 --mc-samples 3 --repeats 2 --threads 1 "
+        f"--json {out}".split()
+    )
+    assert result["single_ms_median"] > 0 and result["ensemble_ms_median"] > 0
+    assert result["ratio_per_member"] == result["ratio"] / 2
+    assert json.loads(out.read_text())["members"] == 2
+    assert "| 32 | 4 | 2 | 3 |" in capsys.readouterr().out
 
 
 def test_learn_gcg_writes_results_and_a_curve(tmp_path):
