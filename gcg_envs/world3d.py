@@ -160,6 +160,49 @@ def _prisms(rings: np.ndarray, height: float) -> tuple[np.ndarray, np.ndarray, n
     return np.concatenate(vertices), np.concatenate(vertex_normals), np.concatenate(triangles)
 
 
+class _MeshLists:
+    """The Python lists handed to ``createVisualShape``, refilled in place for every mesh.
+
+    pybullet 3.2.7 keeps a reference to the vertex, normal and index sequences it is given (a
+    reference-count leak: they are never freed, about 120 KB per reset of the hallway). Reusing
+    the same list objects turns that into counts on objects that live anyway.
+    """
+
+    def __init__(self) -> None:
+        self._vertex_rows: list[list[float]] = []
+        self._normal_rows: list[list[float]] = []
+        self._vertices: list[list[float]] = []
+        self._normals: list[list[float]] = []
+        self._indices: list[int] = []
+
+    def fill(
+        self, vertices: np.ndarray, normals: np.ndarray, triangles: np.ndarray
+    ) -> tuple[list[list[float]], list[list[float]], list[int]]:
+        """The persistent lists holding vertices (n, 3), normals (n, 3) and triangles (t, 3)."""
+        n = len(vertices)
+        for rows in (self._vertex_rows, self._normal_rows):
+            rows.extend([0.0, 0.0, 0.0] for _ in range(n - len(rows)))
+        for rows, target, values in (
+            (self._vertex_rows, self._vertices, vertices),
+            (self._normal_rows, self._normals, normals),
+        ):
+            for row, value in zip(rows, values.tolist(), strict=False):
+                row[:] = value
+            target[:] = rows[:n]
+        self._indices[:] = triangles.reshape(-1).tolist()
+        return self._vertices, self._normals, self._indices
+
+
+def _rgba(rgb: tuple[float, float, float]) -> tuple[float, float, float, float]:
+    """An opaque colour, one tuple object per colour (pybullet keeps references, see
+    :class:`_MeshLists`)."""
+    return _RGBA.setdefault(rgb, (*rgb, 1.0))
+
+
+_RGBA: dict[tuple[float, float, float], tuple[float, float, float, float]] = {}
+_NOTHING = ([[0.0, 0.0, 0.0]] * 3, [0, 1, 2])  # one degenerate triangle
+
+
 def _quaternion(yaw: float) -> tuple[float, float, float, float]:
     return (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2))
 
@@ -178,6 +221,7 @@ class BulletWorld:
         self.client = pb.connect(pb.DIRECT)
         self.agent = -1
         self.static_bodies: list[int] = []  # bodies that the agent collides with
+        self._mesh_lists = _MeshLists()
         self._pose = (0.0, 0.0, 0.0)
         self._time_step = 0.0
         self._projection = pb.computeProjectionMatrixFOV(
@@ -199,15 +243,15 @@ class BulletWorld:
         return pb.createMultiBody(mass, collision, visual, physicsClientId=self.client, **kwargs)
 
     def _visual_mesh(
-        self, mesh: tuple[np.ndarray, np.ndarray, np.ndarray], rgb: tuple[float, ...]
+        self, mesh: tuple[np.ndarray, np.ndarray, np.ndarray], rgb: tuple[float, float, float]
     ) -> int:
-        vertices, normals, triangles = mesh
+        vertices, normals, triangles = self._mesh_lists.fill(*mesh)
         return pb.createVisualShape(
             pb.GEOM_MESH,
-            vertices=vertices.tolist(),
-            normals=normals.tolist(),
-            indices=triangles.reshape(-1).tolist(),
-            rgbaColor=(*rgb, 1.0),
+            vertices=vertices,
+            normals=normals,
+            indices=triangles,
+            rgbaColor=_rgba(rgb),
             physicsClientId=self.client,
         )
 
@@ -216,8 +260,8 @@ class BulletWorld:
         collision shapes (the camera would see the car's roof)."""
         return pb.createVisualShape(
             pb.GEOM_MESH,
-            vertices=[[0.0, 0.0, 0.0]] * 3,
-            indices=[0, 1, 2],
+            vertices=_NOTHING[0],
+            indices=_NOTHING[1],
             physicsClientId=self.client,
         )
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 import subprocess
 import sys
 import warnings
@@ -264,8 +265,17 @@ def test_import_needs_no_pybullet_and_make_says_what_is_missing():
     assert out.stdout.strip() == "False"
 
 
+def rss_mb() -> float:
+    """Resident memory of this process [MB] (Linux)."""
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 1e6
+
+
 def soak(env_id: str, config: dict | None, steps: int, seed: int) -> int:
-    """Random steps: no exception or NaN, the agent stays on its plane inside the map."""
+    """Random steps: no exception, NaN or leak; the agent stays on its plane inside the map.
+
+    :return: the number of collisions.
+    """
     env = gym.make(env_id, config=config)
     env.reset(seed=seed)
     env.action_space.seed(seed)
@@ -273,7 +283,7 @@ def soak(env_id: str, config: dict | None, steps: int, seed: int) -> int:
     world = env.unwrapped._world
     half = env.unwrapped.map_half
     inner = INNER_HALF if env_id == ID else 0.0
-    collisions = 0
+    collisions, episodes, warm = 0, 0, None
     for t in range(steps):
         obs, reward, terminated, truncated, info = env.step(actions[t % 4096])
         (x, y, z), _ = pb.getBasePositionAndOrientation(world.agent, physicsClientId=world.client)
@@ -284,7 +294,13 @@ def soak(env_id: str, config: dict | None, steps: int, seed: int) -> int:
         assert (x, y) == info["position"]
         collisions += info["collision"]
         if terminated or truncated:
+            episodes += 1
             env.reset()
+        if t == steps // 5:
+            warm = (rss_mb(), episodes)
+    # pybullet keeps what it is given; a leak of the meshes once cost 0.4 MB per episode.
+    grown, later = rss_mb() - warm[0], episodes - warm[1]
+    assert grown < 2.0 + 0.01 * later, f"{grown:.1f} MB more after {later} more episodes"
     env.close()
     return collisions
 
