@@ -49,13 +49,15 @@ class AlgoSpec:
 class EnvSpec:
     """One env of the benchmark.
 
-    :param env_id: the Gymnasium id.
+    :param env_id: the benchmark's name of the env (the Gymnasium id unless ``gym_id`` is set).
     :param module: the module whose import registers the id.
-    :param actions: ``"discrete"`` or ``"continuous"``.
+    :param actions: ``"discrete"``, ``"continuous"`` (steering) or ``"speed"`` (continuous
+        steering and speed).
     :param collision_key: info key of the collision flag.
     :param speed_key: info key of the speed [m/s] at a collision.
     :param make_kwargs: extra ``gym.make`` arguments (e.g. highway-env's config).
     :param wrappers: applied in order after ``gym.make``.
+    :param gym_id: the Gymnasium id when the benchmark name differs (a config variant).
     """
 
     env_id: str
@@ -65,6 +67,7 @@ class EnvSpec:
     speed_key: str = "collision_speed"
     make_kwargs: dict[str, Any] = field(default_factory=dict)
     wrappers: tuple[Callable[[gym.Env], gym.Env], ...] = ()
+    gym_id: str | None = None
 
 
 class DistanceInfo(gym.Wrapper):
@@ -91,22 +94,32 @@ class DistanceInfo(gym.Wrapper):
 
 
 _GCG = "gcg_agent:GCG"
-_BOTH = frozenset({"discrete", "continuous"})
+_ALL = frozenset({"discrete", "continuous", "speed"})
+_SPEED = frozenset({"speed"})
 
 ALGOS: dict[str, AlgoSpec] = {
     spec.name: spec
     for spec in (
-        AlgoSpec("gcg", _GCG, {"preset": "collision"}, _BOTH, "collision_key",
+        AlgoSpec("gcg", _GCG, {"preset": "collision"}, _ALL, "collision_key",
                  "GCG, collision preset (H = 16, no bootstrap): the paper's approach"),
-        AlgoSpec("gcg-double-q", _GCG, {"preset": "double_q"}, _BOTH, "collision_key",
+        AlgoSpec("gcg-double-q", _GCG, {"preset": "double_q"}, _ALL, "collision_key",
                  "GCG, double_q preset (H = 1, value, target net): double Q-learning"),
-        AlgoSpec("gcg-nstep", _GCG, {"preset": "nstep_double_q"}, _BOTH, "collision_key",
+        AlgoSpec("gcg-nstep", _GCG, {"preset": "nstep_double_q"}, _ALL, "collision_key",
                  "GCG, nstep_double_q preset (N = 5): 5-step double Q-learning"),
+        AlgoSpec("gcg-uncertain", _GCG, {"preset": "collision", "risk_const": 0.0}, _SPEED,
+                 "collision_key", "GCG with a bootstrap ensemble + MC dropout, risk-averse "
+                 "(lambda_STD > 0) speed-dependent cost (Kahn et al. 2017)"),
+        AlgoSpec("gcg-const", _GCG, {"preset": "collision", "risk_lambda": 0.0}, _SPEED,
+                 "collision_key", "as gcg-uncertain with a constant margin lambda_CONST "
+                 "instead of the spread (the seed paper's ablation)"),
+        AlgoSpec("gcg-speed", _GCG, {"preset": "collision", "risk_lambda": 0.0,
+                 "risk_const": 0.0}, _SPEED, "collision_key",
+                 "as gcg-uncertain with lambda_STD = 0: the same speed-dependent cost, no risk"),
         AlgoSpec("dqn", "stable_baselines3:DQN", {}, frozenset({"discrete"}), None,
                  "SB3 DQN (double Q off, 1-step)"),
         AlgoSpec("dqn-nstep", "stable_baselines3:DQN", {"n_steps": 5}, frozenset({"discrete"}),
                  None, "SB3 DQN with 5-step returns"),
-        AlgoSpec("ppo", "stable_baselines3:PPO", {}, _BOTH, None, "SB3 PPO"),
+        AlgoSpec("ppo", "stable_baselines3:PPO", {}, _ALL, None, "SB3 PPO"),
     )
 }  # fmt: skip
 
@@ -115,6 +128,13 @@ ENVS: dict[str, EnvSpec] = {
     for spec in (
         EnvSpec("GCGHallwayDiscrete-v0", "gcg_envs", "discrete"),
         EnvSpec("GCGHallway-v0", "gcg_envs", "continuous"),
+        EnvSpec(
+            "GCGHallway-v0-speed",
+            "gcg_envs",
+            "speed",
+            make_kwargs={"config": {"action": {"type": "continuous", "speed_range": [0.5, 4.0]}}},
+            gym_id="GCGHallway-v0",
+        ),
         EnvSpec(
             "highway-fast-v0",
             "highway_env",
@@ -168,7 +188,7 @@ def make_env(env_id: str, max_episode_steps: int | None = None) -> gym.Env:
     kwargs: dict[str, Any] = dict(spec.make_kwargs)
     if max_episode_steps is not None:
         kwargs["max_episode_steps"] = max_episode_steps
-    env = gym.make(env_id, **kwargs)
+    env = gym.make(spec.gym_id or env_id, **kwargs)
     for wrapper in spec.wrappers:
         env = wrapper(env)
     if spec.actions == "discrete" and not isinstance(env.action_space, spaces.Discrete):

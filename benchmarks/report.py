@@ -1,9 +1,10 @@
 """Markdown report of gcg-bench results: learning curves, final scores and training collisions.
 
-``write_report(root, results)`` writes ``root/report.md`` with ``learning_curves.png`` and
-``training_collisions.png`` next to it. Scores are each run's eval distance before collision at
-the last eval point its seeds share; aggregates follow rliable (IQM, stratified percentile
-bootstrap, probability of improvement), see :mod:`benchmarks.stats`.
+``write_report(root, results)`` writes ``root/report.md`` with ``learning_curves.png``,
+``training_collisions.png``, ``collision_speeds.png`` and ``training_speed.png`` next to it.
+Scores are each run's eval distance before collision at the last eval point its seeds share;
+aggregates follow rliable (IQM, stratified percentile bootstrap, probability of improvement),
+see :mod:`benchmarks.stats`.
 """
 
 from __future__ import annotations
@@ -27,6 +28,8 @@ from benchmarks.stats import (
 
 CURVES_PNG = "learning_curves.png"
 COLLISIONS_PNG = "training_collisions.png"
+COLLISION_SPEEDS_PNG = "collision_speeds.png"
+TRAINING_SPEED_PNG = "training_speed.png"
 
 
 @dataclass
@@ -64,7 +67,7 @@ def group_results(results: Iterable[dict[str, Any]]) -> dict[tuple[str, str], Gr
 
 
 def write_report(root: Path, results: list[dict[str, Any]], reference_algo: str = "gcg") -> Path:
-    """Write ``root/report.md`` and its two PNGs (each atomically); return the report's path."""
+    """Write ``root/report.md`` and its PNGs (each atomically); return the report's path."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -79,6 +82,8 @@ def write_report(root: Path, results: list[dict[str, Any]], reference_algo: str 
 
     _save_figure(root / CURVES_PNG, _plot_curves(groups, envs, algos, colors))
     _save_figure(root / COLLISIONS_PNG, _plot_collisions(groups, envs, algos, colors))
+    _save_figure(root / COLLISION_SPEEDS_PNG, _plot_collision_speeds(groups, envs, algos, colors))
+    _save_figure(root / TRAINING_SPEED_PNG, _plot_training_speed(groups, envs, algos, colors))
     lines = [
         *_header(results, envs, algos, reference_algo),
         "## Learning curves",
@@ -89,6 +94,12 @@ def write_report(root: Path, results: list[dict[str, Any]], reference_algo: str 
         "## Training collisions",
         "",
         f"![Cumulative training collisions: mean across seeds, range shaded]({COLLISIONS_PNG})",
+        "",
+        "## Speed during training",
+        "",
+        f"![Speed at each training collision: distribution per algorithm]({COLLISION_SPEEDS_PNG})",
+        "",
+        f"![Mean training speed between eval points: mean across seeds]({TRAINING_SPEED_PNG})",
         "",
         *_notes(groups),
     ]
@@ -321,6 +332,53 @@ def _plot_collisions(
             ax.fill_between(grid, low, high, color=colors[algo], alpha=0.15, linewidth=0)
     _label(axes, "cumulative training collisions")
     fig.suptitle("Collisions during training: mean across seeds, min–max shaded")
+    return fig
+
+
+def _plot_collision_speeds(
+    groups: dict[tuple[str, str], Group], envs: list[str], algos: list[str], colors: dict[str, str]
+) -> Any:
+    fig, axes = _panels(envs)
+    for ax, algo, g in _panel_groups(axes, envs, algos, groups):
+        speeds = np.concatenate([np.asarray(r["collision_speeds"], dtype=float) for r in g.runs])
+        speeds = speeds[np.isfinite(speeds)]
+        if speeds.size:
+            ax.hist(
+                speeds,
+                bins=20,
+                histtype="step",
+                color=colors[algo],
+                label=f"{algo} (n={len(g.runs)}, mean {speeds.mean():.2f} m/s)",
+            )
+    for ax in axes:
+        ax.set_xlabel("speed at the collision [m/s]")
+        ax.set_ylabel("training collisions (all seeds)")
+        ax.legend(fontsize="small")
+    fig.suptitle("Collision speeds during training")
+    return fig
+
+
+def _plot_training_speed(
+    groups: dict[tuple[str, str], Group], envs: list[str], algos: list[str], colors: dict[str, str]
+) -> Any:
+    fig, axes = _panels(envs)
+    for ax, algo, g in _panel_groups(axes, envs, algos, groups):
+        by_step: dict[int, list[float]] = defaultdict(list)
+        for r in g.runs:
+            for p in r["curve"]:
+                if p.get("train_mean_speed") is not None:
+                    by_step[p["env_steps"]].append(p["train_mean_speed"])
+        if by_step:
+            steps = sorted(by_step)
+            ax.plot(
+                steps,
+                [np.mean(by_step[s]) for s in steps],
+                color=colors[algo],
+                marker=".",
+                label=f"{algo} (n={len(g.runs)})",
+            )
+    _label(axes, "mean training speed since the last eval [m/s]")
+    fig.suptitle("Speed during training: mean across seeds")
     return fig
 
 

@@ -194,6 +194,9 @@ class _Recorder:
     def on_step(self, model: Any, infos: list[dict[str, Any]]) -> None:
         steps = model.num_timesteps
         for info in infos:
+            if "speed" in info:
+                self.state["speed_sum"] = self.state.get("speed_sum", 0.0) + float(info["speed"])
+                self.state["speed_count"] = self.state.get("speed_count", 0) + 1
             if info.get(self.collision_key):
                 self.state["collision_steps"].append(steps)
                 self.state["collision_speeds"].append(float(info.get(self.speed_key, np.nan)))
@@ -224,9 +227,18 @@ class _Recorder:
                 "mean_distance": float(np.mean(distances)),
                 "distances": distances,
                 "train_collisions": len(self.state["collision_steps"]),
+                "train_mean_speed": self._mean_speed_since_last_eval(),
                 "wall_clock_s": self.wall_clock(),
             }
         )
+
+    def _mean_speed_since_last_eval(self) -> float | None:
+        """[m/s] mean ``info["speed"]`` of the training steps since the previous eval point
+        (None if the env reports no speed); restarts the sums."""
+        count = self.state.get("speed_count", 0)
+        mean = self.state.get("speed_sum", 0.0) / count if count else None
+        self.state["speed_sum"], self.state["speed_count"] = 0.0, 0
+        return mean
 
     def checkpoint(self, model: Any) -> None:
         final = checkpoint_dir(Path(self.task.out), self.task.env, self.task.algo, self.task.seed)

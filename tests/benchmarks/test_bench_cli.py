@@ -33,7 +33,12 @@ def test_list_shows_every_algo_and_env(capsys):
     text = capsys.readouterr().out
     for name in ("gcg", "gcg-double-q", "gcg-nstep", "dqn", "dqn-nstep", "ppo"):
         assert f"  {name} " in text
-    for env_id in ("GCGHallwayDiscrete-v0", "GCGHallway-v0", "highway-fast-v0"):
+    for env_id in (
+        "GCGHallwayDiscrete-v0",
+        "GCGHallway-v0",
+        "GCGHallway-v0-speed",
+        "highway-fast-v0",
+    ):
         assert env_id in text
     assert "collision key 'crashed'" in text
 
@@ -51,6 +56,7 @@ def test_two_algos_two_seeds_run_skip_and_report(tmp_path, capsys):
         assert r["train_collisions"] == len(r["collision_steps"]) == len(r["collision_speeds"])
         assert r["train_collisions"] > 0  # random driving in the hallway collides
         assert all(0 < s <= 120 for s in r["collision_steps"])
+        assert all(0 < p["train_mean_speed"] <= 2.0 + 1e-9 for p in r["curve"])  # 2 m/s car
         assert r["versions"]["stable-baselines3"] and r["command"].startswith("gcg-bench")
     assert results[2]["hyperparams"]["num_samples"] == 8  # --set reached the run
     from gcg_agent import GCG
@@ -64,6 +70,31 @@ def test_two_algos_two_seeds_run_skip_and_report(tmp_path, capsys):
     report = (tmp_path / "report.md").read_text()
     assert "GCGHallwayDiscrete-v0" in report and "P(gcg > algo)" in report
     assert (tmp_path / "learning_curves.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_uncertainty_algos_run_on_the_speed_env(tmp_path):
+    """gcg-uncertain / gcg-speed: ensembles on GCGHallway-v0 with a speed command, speed_range
+    read from the env's config; the training speeds vary within [0.5, 4] m/s."""
+    tiny = [f"{a}.{k}" for a in ("gcg-uncertain", "gcg-speed") for k in (
+        "num_samples=8", "learning_starts=50", "buffer_size=2000", "ensemble_size=2",
+        "mc_samples=2",
+    )]  # fmt: skip
+    sets = [arg for item in tiny for arg in ("--set", item)]
+    argv = ["run", "--out", str(tmp_path), "--envs", "GCGHallway-v0-speed", "--algos",
+            "gcg-uncertain,gcg-speed", "--seeds", "1", "--steps", "100", "--eval-every", "50",
+            "--eval-episodes", "1", "--eval-max-steps", "30", "--threads", "1", *sets]  # fmt: skip
+    assert main(argv) == 0
+    results = load_results(tmp_path)
+    assert sorted(r["algo"] for r in results) == ["gcg-speed", "gcg-uncertain"]
+    for r in results:
+        assert r["hyperparams"]["ensemble_size"] == 2
+        speeds = [p["train_mean_speed"] for p in r["curve"]]
+        assert all(0.5 <= v <= 4.0 for v in speeds) and len(set(speeds)) == 2
+    from gcg_agent import GCG
+
+    path = result_path(tmp_path, "GCGHallway-v0-speed", "gcg-uncertain", 0).with_suffix(".zip")
+    model = GCG.load(path)
+    assert model.risk_lambda == 1.0 and model.policy.cost.speed_range == (0.5, 4.0)
 
 
 def test_resume_after_the_run_is_killed(tmp_path):

@@ -137,6 +137,7 @@ def make_run(env: str, algo: str, seed: int, final: float, steps: list[int] = ST
                 "mean_distance": final * s / steps[-1],
                 "distances": [final * s / steps[-1]] * 2,
                 "train_collisions": 1,
+                "train_mean_speed": 1.0 + seed + s / steps[-1],
             }
             for s in steps
         ],
@@ -179,14 +180,17 @@ def test_write_report_tables_plots_and_header(tmp_path):
     path = write_report(tmp_path, synthetic_results(), reference_algo="gcg")
     assert path == tmp_path / "report.md"
     report = path.read_text()
-    for png in ("learning_curves.png", "training_collisions.png"):
+    pngs = [
+        "collision_speeds.png",
+        "learning_curves.png",
+        "training_collisions.png",
+        "training_speed.png",
+    ]
+    for png in pngs:
         assert (tmp_path / png).read_bytes()[:8] == PNG_MAGIC
         assert f"]({png})" in report  # relative image link
-    assert sorted(p.name for p in tmp_path.iterdir()) == [
-        "learning_curves.png",
-        "report.md",
-        "training_collisions.png",
-    ]  # no temporary files left behind
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([*pngs, "report.md"])
+    # no temporary files left behind
 
     gcg_a, dqn_a = table_row(report, "EnvA-v0", "gcg"), table_row(report, "EnvA-v0", "dqn")
     assert gcg_a[1:4] == ["3", "20.0", "20.0"]

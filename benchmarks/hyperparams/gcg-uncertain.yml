@@ -1,0 +1,24 @@
+# GCG with uncertainty (Kahn et al. 2017, arXiv 1702.01182): a bootstrap ensemble of B = 5
+# collision models with dropout 0.1 kept on for M = 10 passes when planning; the planner minimises
+# C = C_task + risk * C_coll(v) with the risk-averse risk = sigmoid(E[f] + lambda_STD * std(f)).
+# Speed-dependent cost: per step task_weight * (v - target)^2 + risk * collision_weight * v^2,
+# v [m/s] from the env's speed_range (GCGHallway-v0-speed: 0.5 to 4 m/s), target = the top speed.
+# Otherwise gcg.yml's budget-fitting settings (K = 256, 1 gradient step per env step, lr 3e-4).
+# Runner keys: policy, n_envs. Every other key is a GCG constructor argument.
+default:
+  policy: CnnPolicy
+  n_envs: 1
+  num_samples: 256
+  learning_rate: 3.0e-4
+  batch_size: 32
+  gradient_steps: 1
+  learning_starts: 1000
+  buffer_size: 100000
+  ensemble_size: 5
+  dropout: 0.1
+  mc_samples: 10
+  risk_lambda: 1.0
+  speed_cost:
+    task_weight: 1.0
+    collision_weight: 10.0
+GCGHallway-v0-speed: {}
