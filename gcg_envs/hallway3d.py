@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from abc import abstractmethod
 from typing import Any, ClassVar
 
 import numpy as np
@@ -43,12 +44,13 @@ class Hallway3DBase(HallwayBase):
         camera = Camera(obs["width"], obs["height"], obs["fov"], obs["max_range"])
         self._world = BulletWorld(self._scene(), camera, self.config["max_substep_distance"])
 
+    @abstractmethod
     def _scene(self) -> Scene:
-        raise NotImplementedError
+        """Geometry and looks of the world."""
 
+    @abstractmethod
     def _yaw_rate(self, speed: float, steering: float) -> float:
         """Turn rate [rad/s] for a speed [m/s] and steering angle of the action type [rad]."""
-        raise NotImplementedError
 
     # ---- backend hooks -------------------------------------------------------------------
     def _build_world(self, layout: Layout) -> None:

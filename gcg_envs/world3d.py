@@ -20,6 +20,7 @@ fresh simulation (``resetSimulation``), so no solver or contact state survives a
 from __future__ import annotations
 
 import math
+import weakref
 from dataclasses import dataclass
 
 import numpy as np
@@ -219,6 +220,9 @@ class BulletWorld:
         self.scene, self.camera = scene, camera
         self.max_substep_distance = max_substep_distance
         self.client = pb.connect(pb.DIRECT)
+        # Disconnect when the world is garbage-collected, also without close() (pybullet allows
+        # a limited number of clients per process).
+        self._disconnect = weakref.finalize(self, pb.disconnect, physicsClientId=self.client)
         self.agent = -1
         self.static_bodies: list[int] = []  # bodies that the agent collides with
         self._mesh_lists = _MeshLists()
@@ -534,6 +538,4 @@ class BulletWorld:
 
     def close(self) -> None:
         """Disconnect the pybullet client (idempotent)."""
-        if self.client >= 0:
-            pb.disconnect(physicsClientId=self.client)
-            self.client = -1
+        self._disconnect()

@@ -313,6 +313,7 @@ def test_short_soak(config):
 
 
 @pytest.mark.slow
+@pytest.mark.timeout(3600)  # about 2 minutes at 800 steps/s; far longer on a busy machine
 @pytest.mark.parametrize(
     "config", [None, {"mode": "lifelong", "action": {"speed_range": [0.5, 4.0]}, **DEPTH}]
 )
