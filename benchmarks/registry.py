@@ -135,6 +135,8 @@ ENVS: dict[str, EnvSpec] = {
             make_kwargs={"config": {"action": {"type": "continuous", "speed_range": [0.5, 4.0]}}},
             gym_id="GCGHallway-v0",
         ),
+        EnvSpec("GCGHallway3D-v0", "gcg_envs", "continuous"),
+        EnvSpec("GCGForest3D-v0", "gcg_envs", "speed"),  # yaw rate and forward speed
         EnvSpec(
             "highway-fast-v0",
             "highway_env",

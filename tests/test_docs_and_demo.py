@@ -28,7 +28,7 @@ def test_readme_lists_every_env_id():
     import gcg_envs
 
     readme = (ROOT / "README.md").read_text()
-    for env_id in gcg_envs.ENV_IDS:
+    for env_id in [*gcg_envs.ENV_IDS, *gcg_envs.ENV_IDS_3D]:
         assert f"`{env_id}`" in readme
 
 

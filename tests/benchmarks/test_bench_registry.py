@@ -68,3 +68,21 @@ def test_highway_gets_grayscale_images_and_a_distance_in_metres():
         assert info["distance"] == pytest.approx(total)
     assert total > 0
     env.close()
+
+
+@pytest.mark.parametrize("env_id", sorted(ENVS))
+def test_every_env_builds_with_the_declared_actions_and_four_frames(env_id):
+    """Each benchmark env makes, reports distances and collisions, and has the action kind the
+    registry promises ("speed": a Box whose second entry is the speed command)."""
+    env = make_env(env_id, max_episode_steps=3)
+    obs, info = env.reset(seed=0)
+    assert obs.dtype == np.uint8 and 4 in obs.shape and info.get("distance", 0.0) == 0.0
+    kind = ENVS[env_id].actions
+    space = env.action_space
+    if kind == "discrete":
+        assert space.__class__.__name__ == "Discrete"
+    else:
+        assert space.shape == ((2,) if kind == "speed" else (1,))
+    _, _, _, _, info = env.step(space.sample())
+    assert ENVS[env_id].collision_key in info and "distance" in info
+    env.close()
