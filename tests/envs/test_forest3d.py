@@ -3,18 +3,20 @@
 from __future__ import annotations
 
 import math
-import warnings
 
 import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.error import ResetNeeded
-from gymnasium.utils.env_checker import check_env as gym_check_env
-from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 from gcg_envs.forest3d import generate_forest
 from gcg_envs.hallway import INFO_KEYS
-from tests.envs.test_hallway3d import learn_a_little, one_torch_thread, soak  # noqa: F401
+from tests.envs.test_hallway3d import (  # noqa: F401
+    check_envs_without_warnings,
+    learn_a_little,
+    one_torch_thread,
+    soak,
+)
 
 ID = "GCGForest3D-v0"
 DEPTH = {"observation": {"type": "depth"}}
@@ -35,21 +37,8 @@ def test_spaces():
 
 
 @pytest.mark.parametrize("config", CHECKED)
-def test_gymnasium_check_env_without_warnings(config):
-    env = make(config, render_mode="rgb_array")
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        gym_check_env(env.unwrapped)
-    env.close()
-
-
-@pytest.mark.parametrize("config", CHECKED)
-def test_sb3_check_env_without_warnings(config):
-    env = make(config)
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        sb3_check_env(env, warn=True)
-    env.close()
+def test_gymnasium_and_sb3_check_env_without_warnings(config):
+    check_envs_without_warnings(ID, config)
 
 
 @pytest.mark.parametrize("seed", range(20))

@@ -62,22 +62,21 @@ def test_registered_with_the_2d_spaces():
     assert make().observation_space == gym.spaces.Box(0, 255, (36, 64, 4), np.uint8)
 
 
-@pytest.mark.parametrize("config", CHECKED)
-def test_gymnasium_check_env_without_warnings(config):
-    env = make(config, render_mode="rgb_array")
+def check_envs_without_warnings(env_id: str, config: dict | None) -> None:
+    """gymnasium's and SB3's env checkers on ``env_id`` with ``config``, warnings as errors."""
+    gym_env = gym.make(env_id, config=config, render_mode="rgb_array")
+    sb3_env = gym.make(env_id, config=config)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        gym_check_env(env.unwrapped)
-    env.close()
+        gym_check_env(gym_env.unwrapped)
+        sb3_check_env(sb3_env, warn=True)
+    gym_env.close()
+    sb3_env.close()
 
 
 @pytest.mark.parametrize("config", CHECKED)
-def test_sb3_check_env_without_warnings(config):
-    env = make(config)
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        sb3_check_env(env, warn=True)
-    env.close()
+def test_gymnasium_and_sb3_check_env_without_warnings(config):
+    check_envs_without_warnings(ID, config)
 
 
 def test_same_layout_and_spawn_as_the_2d_env():
