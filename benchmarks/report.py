@@ -48,6 +48,31 @@ class Group:
         """Per-seed score at the last shared eval point (empty if the seeds share none)."""
         return self.curve[:, -1] if self.steps.size else np.empty(0)
 
+    def collision_speeds(self) -> np.ndarray:
+        """[m/s] Per seed, the mean speed of its training collisions in each interval between
+        the shared eval points (up to ``steps[0]``, then ``(steps[i-1], steps[i]]``), shape
+        (seeds, len(steps)); NaN where a seed did not collide in an interval."""
+        out = np.full((len(self.runs), self.steps.size), np.nan)
+        for row, run in zip(out, self.runs, strict=True):
+            speeds = np.asarray(run["collision_speeds"], dtype=float)
+            where = np.searchsorted(self.steps, np.asarray(run["collision_steps"]), side="left")
+            for i in range(self.steps.size):
+                hits = speeds[(where == i) & np.isfinite(speeds)]
+                if hits.size:
+                    row[i] = hits.mean()
+        return out
+
+    def training_speeds(self) -> np.ndarray:
+        """[m/s] Per seed, the mean training speed between the shared eval points, shape
+        (seeds, len(steps)); NaN where a run did not record it."""
+        out = np.full((len(self.runs), self.steps.size), np.nan)
+        for row, run in zip(out, self.runs, strict=True):
+            by_step = {p["env_steps"]: p.get("train_mean_speed") for p in run["curve"]}
+            for i, step in enumerate(self.steps):
+                if by_step.get(int(step)) is not None:
+                    row[i] = by_step[int(step)]
+        return out
+
 
 def group_results(results: Iterable[dict[str, Any]]) -> dict[tuple[str, str], Group]:
     """Runs grouped by ``(env, algo)`` (sorted), curves aligned on their shared env steps."""
@@ -99,8 +124,9 @@ def write_report(root: Path, results: list[dict[str, Any]], reference_algo: str 
         "",
         f"![Speed at each training collision: distribution per algorithm]({COLLISION_SPEEDS_PNG})",
         "",
-        f"![Mean training speed between eval points: mean across seeds]({TRAINING_SPEED_PNG})",
+        f"![Mean training speed and collision speed between eval points]({TRAINING_SPEED_PNG})",
         "",
+        *_speed_tables(groups, envs, algos),
         *_notes(groups),
     ]
     path = root / "report.md"
@@ -249,6 +275,54 @@ def _tables(
     return lines
 
 
+def _speed_tables(
+    groups: dict[tuple[str, str], Group], envs: list[str], algos: list[str]
+) -> list[str]:
+    """Per env whose speeds vary (speed actions): mean across seeds of the collision speed and
+    the training speed in each interval between eval points."""
+    lines: list[str] = []
+    for env in envs:
+        present = [
+            groups[env, a] for a in algos if (env, a) in groups and groups[env, a].steps.size
+        ]
+        speeds = np.concatenate([g.collision_speeds().ravel() for g in present] or [np.empty(0)])
+        speeds = speeds[np.isfinite(speeds)]
+        if speeds.size < 2 or np.ptp(speeds) == 0:
+            continue
+        steps = sorted({int(s) for g in present for s in g.steps})
+        lines += [
+            f"### {env}: speed per eval interval [m/s], mean across seeds",
+            "",
+            "Each column is the interval of training steps up to that env step. "
+            "collision = mean speed at the training collisions in it; "
+            "driving = mean speed over all training steps in it.",
+            "",
+            "| algo | speed | " + " | ".join(map(str, steps)) + " |",
+            "|---|---|" + "---:|" * len(steps),
+        ]
+        for g in present:
+            for label, values in (
+                ("collision", g.collision_speeds()),
+                ("driving", g.training_speeds()),
+            ):
+                by_step = dict(zip(g.steps.tolist(), _nanmean_columns(values), strict=True))
+                cells = [
+                    "—" if not np.isfinite(by_step.get(s, np.nan)) else f"{by_step[s]:.2f}"
+                    for s in steps
+                ]
+                lines.append(f"| {g.algo} | {label} | " + " | ".join(cells) + " |")
+        lines.append("")
+    return lines
+
+
+def _nanmean_columns(values: np.ndarray) -> np.ndarray:
+    """Column means ignoring NaN (NaN where a column has no finite value), without warnings."""
+    finite = np.isfinite(values)
+    counts = finite.sum(axis=0)
+    sums = np.where(finite, values, 0.0).sum(axis=0)
+    return np.where(counts > 0, sums / np.maximum(counts, 1), np.nan)
+
+
 def _notes(groups: dict[tuple[str, str], Group]) -> list[str]:
     notes = [
         f"- {g.algo} on {g.env}: eval points at env steps {', '.join(map(str, g.dropped))} are "
@@ -363,22 +437,20 @@ def _plot_training_speed(
 ) -> Any:
     fig, axes = _panels(envs)
     for ax, algo, g in _panel_groups(axes, envs, algos, groups):
-        by_step: dict[int, list[float]] = defaultdict(list)
-        for r in g.runs:
-            for p in r["curve"]:
-                if p.get("train_mean_speed") is not None:
-                    by_step[p["env_steps"]].append(p["train_mean_speed"])
-        if by_step:
-            steps = sorted(by_step)
+        driving, collision = (
+            _nanmean_columns(g.training_speeds()),
+            _nanmean_columns(g.collision_speeds()),
+        )
+        if np.isfinite(driving).any():
             ax.plot(
-                steps,
-                [np.mean(by_step[s]) for s in steps],
-                color=colors[algo],
-                marker=".",
-                label=f"{algo} (n={len(g.runs)})",
+                g.steps, driving, color=colors[algo], marker=".", label=f"{algo} (n={len(g.runs)})"
             )
-    _label(axes, "mean training speed since the last eval [m/s]")
-    fig.suptitle("Speed during training: mean across seeds")
+        if np.isfinite(collision).any():
+            ax.plot(g.steps, collision, color=colors[algo], linestyle="--", marker="x")
+    _label(axes, "speed between eval points [m/s]")
+    fig.suptitle(
+        "Speed during training, mean across seeds: driving (solid), at collisions (dashed)"
+    )
     return fig
 
 

@@ -230,3 +230,29 @@ def test_write_report_single_env_other_reference_and_dropped_points(tmp_path):
     assert table_row(report, "EnvA-v0", "dqn")[-1] == "—"
     assert "All envs" not in report
     assert "eval points at env steps 1500 are not in every seed's curve" in report
+
+
+def test_speed_per_eval_interval_against_hand_computed_means(tmp_path):
+    a = make_run("EnvS-v0", "gcg-speed", 0, 10.0)  # eval points at 1000, 2000, 3000
+    a["collision_steps"] = [500, 1000, 1500, 2600, 3500]  # 3500: after the last eval point
+    a["collision_speeds"] = [1.0, 2.0, 3.0, 4.0, 9.0]
+    b = make_run("EnvS-v0", "gcg-speed", 1, 20.0)
+    b["collision_steps"], b["collision_speeds"] = [10, 2999], [3.0, float("nan")]
+    (group,) = group_results([a, b]).values()
+    np.testing.assert_allclose(
+        group.collision_speeds(), [[1.5, 3.0, 4.0], [3.0, np.nan, np.nan]], equal_nan=True
+    )
+    np.testing.assert_allclose(
+        group.training_speeds(), [[seed + 1 + k / 3 for k in (1, 2, 3)] for seed in (0, 1)]
+    )
+    report = write_report(tmp_path, [a, b]).read_text()
+    body = report.split("### EnvS-v0: speed per eval interval", 1)[1]
+    assert "| gcg-speed | collision | 2.25 | 3.00 | 4.00 |" in body  # seed 1 only in the 1st
+    assert "| gcg-speed | driving | 1.83 | 2.17 | 2.50 |" in body
+
+
+def test_no_speed_table_when_every_collision_has_the_same_speed(tmp_path):
+    runs = [make_run("EnvA-v0", "dqn", s, 5.0) for s in range(2)]
+    for r in runs:
+        r["collision_speeds"] = [2.0] * len(r["collision_steps"])
+    assert "speed per eval interval" not in write_report(tmp_path, runs).read_text()
