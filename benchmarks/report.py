@@ -405,7 +405,7 @@ def _plot_collisions(
             low, high = counts.min(axis=0), counts.max(axis=0)
             ax.fill_between(grid, low, high, color=colors[algo], alpha=0.15, linewidth=0)
     _label(axes, "cumulative training collisions")
-    fig.suptitle("Collisions during training: mean across seeds, min–max shaded")
+    fig.suptitle("Training collisions: mean across seeds, min–max shaded")
     return fig
 
 
@@ -448,9 +448,7 @@ def _plot_training_speed(
         if np.isfinite(collision).any():
             ax.plot(g.steps, collision, color=colors[algo], linestyle="--", marker="x")
     _label(axes, "speed between eval points [m/s]")
-    fig.suptitle(
-        "Speed during training, mean across seeds: driving (solid), at collisions (dashed)"
-    )
+    fig.suptitle("Training speed (solid) and collision speed (dashed)")
     return fig
 
 
