@@ -285,7 +285,8 @@ def _speed_tables(
         present = [
             groups[env, a] for a in algos if (env, a) in groups and groups[env, a].steps.size
         ]
-        speeds = np.concatenate([g.collision_speeds().ravel() for g in present] or [np.empty(0)])
+        per_seed = {g.algo: g.collision_speeds() for g in present}
+        speeds = np.concatenate([v.ravel() for v in per_seed.values()] or [np.empty(0)])
         speeds = speeds[np.isfinite(speeds)]
         if speeds.size < 2 or np.ptp(speeds) == 0:
             continue
@@ -302,7 +303,7 @@ def _speed_tables(
         ]
         for g in present:
             for label, values in (
-                ("collision", g.collision_speeds()),
+                ("collision", per_seed[g.algo]),
                 ("driving", g.training_speeds()),
             ):
                 by_step = dict(zip(g.steps.tolist(), _nanmean_columns(values), strict=True))
