@@ -24,7 +24,7 @@ import torch as th
 import gcg_envs  # noqa: F401 - registers the env ids
 from gcg_agent import GCG
 from gcg_agent.planners import make_planner
-from gcg_envs.evaluation import evaluate_distance
+from gcg_envs.evaluation import evaluate_distance_batched
 
 
 def planner_of(variant: str, model: GCG) -> Any:
@@ -57,16 +57,13 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
     args = parser.parse_args(argv)
     th.set_num_threads(args.threads)
     model = GCG.load(args.model, device="cpu")
-    env = gym.make(args.env)
+    envs = [gym.make(args.env) for _ in range(args.episodes)]  # the episodes side by side
     rows = []
     for variant in args.variants:
         model.policy.planner = planner_of(variant, model)
         start = time.perf_counter()
-        distances = evaluate_distance(
-            env,
-            lambda obs: model.predict(obs, deterministic=True)[0],
-            args.episodes,
-            args.eval_seed,
+        distances = evaluate_distance_batched(
+            envs, lambda obs: model.predict(obs, deterministic=True)[0], args.eval_seed
         )
         rows.append(
             {

@@ -29,15 +29,19 @@ from stable_baselines3.common.utils import LinearSchedule
 
 import gcg_envs
 from gcg_agent import GCG
-from gcg_envs.evaluation import evaluate_distance
+from gcg_envs.evaluation import evaluate_distance_batched
 
 
 class DistanceEval(BaseCallback):
-    """Evaluates every ``every`` env steps and records the curve and training collisions."""
+    """Evaluates every ``every`` env steps and records the curve and training collisions.
+
+    The ``episodes`` evaluation episodes run side by side, one env each, and the deterministic
+    planner scores all their observations in one call per step.
+    """
 
     def __init__(self, env_id: str, every: int, episodes: int, seed: int) -> None:
         super().__init__()
-        self.eval_env = gym.make(env_id)
+        self.eval_envs = [gym.make(env_id) for _ in range(episodes)]
         self.every, self.episodes, self.seed = every, episodes, seed
         self.curve: list[dict[str, Any]] = []
         self.train_collisions = 0
@@ -47,10 +51,9 @@ class DistanceEval(BaseCallback):
         self.train_collisions += sum(bool(i.get("collision")) for i in self.locals["infos"])
         if self.num_timesteps % self.every == 0:
             begin = time.perf_counter()
-            distances = evaluate_distance(
-                self.eval_env,
+            distances = evaluate_distance_batched(
+                self.eval_envs,
                 lambda obs: self.model.predict(obs, deterministic=True)[0],
-                self.episodes,
                 seed=10_000 + 100 * self.seed,
             )
             point = {

@@ -5,8 +5,10 @@ sequence per observation; the agent executes its first action and replans at the
 Actions live in the model's action format: Box actions normalised to [-1, 1] (SB3's scaled
 actions), Discrete actions as float indices, shape (..., H, 1).
 
-One interface: ``plan(score, batch, generator, warm_start=None) -> (best, state)`` where ``score``
-maps candidate sequences (batch, K, H, A) to scores (batch, K), higher is better.
+One interface: ``plan(score, batch, generator, device, warm_start=None, shared=False) -> (best,
+state)`` where ``score`` maps candidate sequences (batch, K, H, A) to scores (batch, K), higher is
+better. ``shared=True`` draws the random numbers of one row and uses them for every row, so that
+each row's plan is the one it would get alone (deterministic planning of a batch).
 """
 
 from __future__ import annotations
@@ -72,8 +74,13 @@ class Planner(ABC):
         generator: th.Generator,
         device: th.device,
         warm_start: th.Tensor | None = None,
+        shared: bool = False,
     ) -> tuple[th.Tensor, th.Tensor | None]:
-        """Best sequence per observation, shape (batch, H, A), and the planner's next state."""
+        """Best sequence per observation, shape (batch, H, A), and the planner's next state.
+
+        :param shared: use the same random draws for every row (each row's plan then equals its
+            plan as a batch of one with the same generator state).
+        """
 
 
 class RandomShooting(Planner):
@@ -99,8 +106,11 @@ class RandomShooting(Planner):
         generator: th.Generator,
         device: th.device,
         warm_start: th.Tensor | None = None,
+        shared: bool = False,
     ) -> tuple[th.Tensor, th.Tensor | None]:
-        candidates = self.uniform((batch, self.num_samples), generator, device, self.hold)
+        rows = 1 if shared else batch
+        candidates = self.uniform((rows, self.num_samples), generator, device, self.hold)
+        candidates = candidates.expand(batch, *candidates.shape[1:])
         best = score(candidates).argmax(dim=1)
         return candidates[th.arange(batch, device=device), best], None
 
@@ -166,8 +176,10 @@ class CEM(Planner):
         generator: th.Generator,
         device: th.device,
         warm_start: th.Tensor | None = None,
+        shared: bool = False,
     ) -> tuple[th.Tensor, th.Tensor | None]:
         dist = self._shifted(warm_start, batch, device)
+        draws = 1 if shared else batch  # rows of random numbers
         std = th.full_like(dist, self.init_std)
         rows = th.arange(batch, device=device)[:, None]
         best_score = th.full((batch,), -th.inf, device=device)
@@ -175,13 +187,15 @@ class CEM(Planner):
         k = self.num_samples
         for _ in range(self.iterations):
             if self.n_actions is not None:
-                flat = dist.reshape(-1, self.n_actions)
-                draws = th.multinomial(flat, k, replacement=True, generator=generator)
-                candidates = draws.reshape(batch, self.horizon, k).permute(0, 2, 1)[..., None]
-                candidates = candidates.float()
+                # Inverse-CDF sampling of each step's categorical, from uniforms (draws, H, K).
+                cdf = dist.cumsum(dim=-1)
+                u = th.rand((draws, self.horizon, k), generator=generator, device=device)
+                u = (u * cdf[..., -1:]).expand(batch, -1, -1).contiguous()
+                index = th.searchsorted(cdf, u, right=True).clamp_max(self.n_actions - 1)
+                candidates = index.permute(0, 2, 1)[..., None].float()
             else:
                 noise = th.randn(
-                    (batch, k, self.horizon, self.action_dim), generator=generator, device=device
+                    (draws, k, self.horizon, self.action_dim), generator=generator, device=device
                 )
                 candidates = (dist[:, None] + std[:, None] * noise).clamp(-1.0, 1.0)
             scores = score(candidates)

@@ -32,6 +32,8 @@ from gcg_agent.uncertainty import GCGEnsemble, SpeedCost, risk_estimates
 
 __all__ = ["OBJECTIVES", "CnnPolicy", "GCGModel", "GCGPolicy", "MlpPolicy"]
 
+_TORCH_VERSION = tuple(int(part) for part in th.__version__.split(".")[:2])
+
 #: Planning objectives: what a sequence's score is made of.
 OBJECTIVES = ("collision", "value", "hybrid")
 
@@ -101,14 +103,23 @@ class GCGModel(nn.Module):
 
         Faster for thousands of sequences: it works through ``chunk`` sequences at a time so
         that the gates stay in cache, folds the input and recurrent matmuls of each step into
-        one, and evaluates the heads step by step. ``h0``/``c0`` may be (1, U), shared by every
-        sequence (one observation), or (N, U). Skips b-hat when ``values`` is False.
+        one, and evaluates the heads once over every step. ``h0``/``c0`` may be (1, U), shared
+        by every sequence (one observation), or (N, U). Skips b-hat when ``values`` is False.
         """
         if self.n_actions:
             actions = nn.functional.one_hot(actions[..., 0].long(), self.n_actions).float()
         rnn, units = self.rnn, self.rnn_units
-        weight = th.cat([rnn.weight_ih_l0, rnn.weight_hh_l0], dim=1).t().contiguous()
-        bias = rnn.bias_ih_l0 + rnn.bias_hh_l0
+        # nn.LSTM's gates are i, f, g, o; reorder them to i, f, o, g so that one sigmoid covers
+        # the first three and the input and recurrent products are one matmul of [x_t, h].
+        order = th.cat(
+            [
+                th.arange(0, 2 * units),
+                th.arange(3 * units, 4 * units),
+                th.arange(2 * units, 3 * units),
+            ]
+        ).to(actions.device)
+        weight = th.cat([rnn.weight_ih_l0, rnn.weight_hh_l0], dim=1)[order].t().contiguous()
+        bias = (rnn.bias_ih_l0 + rnn.bias_hh_l0)[order]
         n, horizon = actions.shape[:2]
         width = rnn.input_size
         y_hat = th.empty((n, horizon), device=actions.device)
@@ -117,24 +128,30 @@ class GCGModel(nn.Module):
         for start in range(0, n, chunk):
             stop = min(start + chunk, n)
             rows = stop - start
-            embedded = self.action_net(actions[start:stop].reshape(rows * horizon, -1))
-            embedded = embedded.view(rows, horizon, width)
+            steps = actions[start:stop].transpose(0, 1).reshape(horizon * rows, -1)
+            embedded = self.action_net(steps).view(horizon, rows, width)  # time-major
+            hidden = th.empty((horizon, rows, units), device=actions.device)
             state = th.empty((rows, width + units), device=actions.device)
             state[:, width:] = h0 if shared else h0[start:stop]
             c = c0.expand(rows, units) if shared else c0[start:stop]
             for t in range(horizon):
-                state[:, :width] = embedded[:, t]
-                gates = th.addmm(bias, state, weight)  # i, f, g, o as nn.LSTM
-                gates[:, : 2 * units].sigmoid_()
-                gates[:, 2 * units : 3 * units].tanh_()
-                gates[:, 3 * units :].sigmoid_()
-                i, f, g, o = gates.chunk(4, dim=1)
+                state[:, :width] = embedded[t]
+                gates = th.addmm(bias, state, weight)
+                gates[:, : 3 * units].sigmoid_()
+                g = gates[:, 3 * units :].tanh_()
+                i, f, o = (
+                    gates[:, :units],
+                    gates[:, units : 2 * units],
+                    gates[:, 2 * units : 3 * units],
+                )
                 c = th.addcmul(f * c, i, g)
-                h = o * th.tanh(c)
+                h = th.mul(o, th.tanh(c), out=hidden[t])
                 state[:, width:] = h
-                y_hat[start:stop, t] = self.y_head(h)[:, 0]
-                if b_hat is not None:
-                    b_hat[start:stop, t] = self.b_head(h)[:, 0]
+            # The heads once over all steps: one matmul per layer instead of one per step.
+            flat = hidden.view(horizon * rows, units)
+            y_hat[start:stop] = self.y_head(flat).view(horizon, rows).t()
+            if b_hat is not None:
+                b_hat[start:stop] = self.b_head(flat).view(horizon, rows).t()
         return y_hat, b_hat
 
     def unroll(
@@ -304,8 +321,10 @@ class GCGPolicy(BasePolicy):
             self.model_target.load_state_dict(self.model.state_dict())
             self.model_target.train(False)
         kwargs = dict(self.optimizer_kwargs)
-        if self.optimizer_class is th.optim.Adam:
-            kwargs.setdefault("foreach", True)  # one kernel per op for all tensors: faster on CPU
+        if self.optimizer_class is th.optim.Adam and not {"fused", "foreach"} & set(kwargs):
+            # One fused kernel for every tensor: 3x faster steps than the per-tensor loop on
+            # CPU (fused CPU Adam needs torch 2.4; before it, one kernel per op for all tensors).
+            kwargs["fused" if _TORCH_VERSION >= (2, 4) else "foreach"] = True
         self.optimizer = self.optimizer_class(self.model.parameters(), lr=lr_schedule(1), **kwargs)
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
@@ -450,34 +469,19 @@ class GCGPolicy(BasePolicy):
     ) -> tuple[th.Tensor, th.Tensor | None]:
         """Best action sequences (B, H, A) in the model's action format, and the planner state.
 
-        Deterministic planning treats each observation on its own (its own seeded generator), so
-        an observation's plan does not depend on the others in the batch.
+        Deterministic planning draws one set of samples from a fixed seed and scores it for every
+        observation, so an observation's plan does not depend on the others in the batch.
         """
         state = self.encode(obs)
         scales = self.dropout_scales(deterministic)
-        batch = state[0].shape[-2]
-        if not deterministic or batch == 1:
-            return self.planner.plan(
-                lambda c: self.score_sequences(state, c, scales=scales),
-                batch,
-                self.generator(deterministic),
-                self.device,
-                warm_start,
-            )
-        plans, states = [], []
-        for row in range(batch):
-            row_state = (state[0][..., row : row + 1, :], state[1][..., row : row + 1, :])
-            best, new_state = self.planner.plan(
-                lambda c, s=row_state: self.score_sequences(s, c, scales=scales),
-                1,
-                self.generator(True),
-                self.device,
-                None if warm_start is None else warm_start[row : row + 1],
-            )
-            plans.append(best)
-            states.append(new_state)
-        merged = None if states[0] is None else th.cat(states)
-        return th.cat(plans), merged
+        return self.planner.plan(
+            lambda c: self.score_sequences(state, c, scales=scales),
+            state[0].shape[-2],
+            self.generator(deterministic),
+            self.device,
+            warm_start,
+            shared=deterministic,
+        )
 
     def _predict(self, observation: PyTorchObs, deterministic: bool = True) -> th.Tensor:
         best, _ = self.plan(observation, deterministic)

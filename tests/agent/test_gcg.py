@@ -259,13 +259,42 @@ def test_planning_rollout_equals_the_training_unroll(env_id):
     assert b is None
 
 
-def test_deterministic_plan_is_per_observation():
+@pytest.mark.parametrize("env_id", ["GCGHallway-v0", "GCGHallwayDiscrete-v0"])
+@pytest.mark.parametrize("planner", ["random_shooting", "cem"])
+def test_deterministic_plan_is_per_observation(env_id, planner):
     """Batched deterministic predictions equal one-by-one ones, whatever the row."""
-    venv = make_vec_env("GCGHallway-v0", n_envs=3, seed=0)
-    model = tiny(venv, num_samples=32)
+    venv = make_vec_env(env_id, n_envs=3, seed=0)
+    kwargs = {"iterations": 2, "elites": 4} if planner == "cem" else {}
+    model = tiny(venv, num_samples=32, planner=planner, planner_kwargs=kwargs)
+    model.learn(60)  # trained weights: the rows' plans differ
     obs = venv.reset()
     batched, _ = model.predict(obs, deterministic=True)
     single = np.stack([model.predict(o[None], deterministic=True)[0][0] for o in obs])
     np.testing.assert_array_equal(batched, single)
     repeated, _ = model.predict(np.stack([obs[1]] * 3), deterministic=True)
     np.testing.assert_array_equal(repeated, np.stack([single[1]] * 3))
+
+
+def test_batched_evaluation_equals_one_episode_at_a_time():
+    """The learning benchmark's side-by-side evaluation gives the sequential distances."""
+    from gcg_envs.evaluation import evaluate_distance, evaluate_distance_batched
+
+    model = tiny(gym.make("GCGHallway-v0"), num_samples=32, seed=1)  # drives 8-15 m
+    envs = [gym.make("GCGHallway-v0", max_episode_steps=400) for _ in range(3)]
+    batched = evaluate_distance_batched(
+        envs, lambda obs: model.predict(obs, deterministic=True)[0], seed=7
+    )
+    single = evaluate_distance(
+        envs[0], lambda obs: model.predict(obs, deterministic=True)[0], episodes=3, seed=7
+    )
+    assert batched == single
+    assert len(set(batched)) > 1  # the episodes differ: the test compares something
+
+
+@pytest.mark.parametrize(
+    "optimizer_kwargs, fused", [(None, True), ({"foreach": True}, None), ({"fused": False}, False)]
+)
+def test_adam_is_fused_unless_the_user_chooses(optimizer_kwargs, fused):
+    policy_kwargs = None if optimizer_kwargs is None else {"optimizer_kwargs": optimizer_kwargs}
+    model = tiny(gym.make("GCGHallway-v0"), policy_kwargs=policy_kwargs).learn(50)
+    assert model.policy.optimizer.defaults["fused"] is fused and model._n_updates > 0

@@ -267,3 +267,21 @@ def test_evaluate_distance_reports_metres_per_episode():
     env = make("GCGHallwayEmpty-v0", max_episode_steps=10)
     distances = evaluate_distance(env, lambda obs: np.zeros(1, np.float32), episodes=3, seed=0)
     assert distances == pytest.approx([5.0, 5.0, 5.0])  # 10 steps x 0.5 m, truncated
+
+
+def test_evaluate_distance_batched_runs_episodes_of_different_lengths():
+    from gcg_envs.evaluation import evaluate_distance_batched
+
+    envs = [make("GCGHallwayEmpty-v0", max_episode_steps=steps) for steps in (4, 10, 7)]
+    seen = []
+
+    def policy(batch):
+        seen.append(len(batch))
+        return np.zeros((len(batch), 1), np.float32)
+
+    assert evaluate_distance_batched(envs, policy, seed=0) == pytest.approx([2.0, 5.0, 3.5])
+    assert seen == [3] * 4 + [2] * 3 + [1] * 3  # finished episodes leave the batch
+    with pytest.raises(ValueError, match="1 actions for 3 observations"):
+        evaluate_distance_batched(envs, lambda batch: batch[:1, 0, 0, :1], seed=0)
+    with pytest.raises(ValueError, match="at least one env"):
+        evaluate_distance_batched([], policy, seed=0)
