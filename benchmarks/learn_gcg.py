@@ -29,6 +29,7 @@ from stable_baselines3.common.utils import LinearSchedule
 
 import gcg_envs
 from gcg_agent import GCG
+from gcg_agent.planners import make_planner
 from gcg_envs.evaluation import evaluate_distance_batched
 
 
@@ -36,11 +37,15 @@ class DistanceEval(BaseCallback):
     """Evaluates every ``every`` env steps and records the curve and training collisions.
 
     The ``episodes`` evaluation episodes run side by side, one env each, and the deterministic
-    planner scores all their observations in one call per step.
+    planner scores all their observations in one call per step. ``eval_planner``, if given,
+    replaces the training planner during the evaluations.
     """
 
-    def __init__(self, env_id: str, every: int, episodes: int, seed: int) -> None:
+    def __init__(
+        self, env_id: str, every: int, episodes: int, seed: int, eval_planner: Any = None
+    ) -> None:
         super().__init__()
+        self.eval_planner = eval_planner
         self.eval_envs = [gym.make(env_id) for _ in range(episodes)]
         self.every, self.episodes, self.seed = every, episodes, seed
         self.curve: list[dict[str, Any]] = []
@@ -51,11 +56,17 @@ class DistanceEval(BaseCallback):
         self.train_collisions += sum(bool(i.get("collision")) for i in self.locals["infos"])
         if self.num_timesteps % self.every == 0:
             begin = time.perf_counter()
-            distances = evaluate_distance_batched(
-                self.eval_envs,
-                lambda obs: self.model.predict(obs, deterministic=True)[0],
-                seed=10_000 + 100 * self.seed,
-            )
+            training_planner = self.model.policy.planner
+            if self.eval_planner is not None:
+                self.model.policy.planner = self.eval_planner
+            try:
+                distances = evaluate_distance_batched(
+                    self.eval_envs,
+                    lambda obs: self.model.predict(obs, deterministic=True)[0],
+                    seed=10_000 + 100 * self.seed,
+                )
+            finally:
+                self.model.policy.planner = training_planner
             point = {
                 "env_steps": self.num_timesteps,
                 "mean_distance": float(np.mean(distances)),
@@ -99,7 +110,16 @@ def run_seed(args: argparse.Namespace, seed: int) -> dict[str, Any]:
         seed=seed,
         device="cpu",
     )
-    callback = DistanceEval(args.env, args.eval_every, args.eval_episodes, seed)
+    eval_planner = None
+    if args.eval_hold is not None:
+        eval_planner = make_planner(
+            "random_shooting",
+            env.action_space,
+            model.horizon,
+            args.num_samples,
+            hold=args.eval_hold,
+        )
+    callback = DistanceEval(args.env, args.eval_every, args.eval_episodes, seed, eval_planner)
     start = time.perf_counter()
     model.learn(args.steps, callback=callback)
     if args.save:
@@ -170,6 +190,11 @@ def main(argv: list[str] | None = None) -> None:
     )
     parser.add_argument("--planner", default="random_shooting", choices=["random_shooting", "cem"])
     parser.add_argument("--hold", type=int, default=1, help="random shooting: steps per action")
+    parser.add_argument(
+        "--eval-hold",
+        type=int,
+        help="random shooting: steps per action at evaluation (default: --hold)",
+    )
     parser.add_argument("--cem-iterations", type=int, default=3)
     parser.add_argument("--cem-elites", type=int, default=16)
     parser.add_argument("--save", action="store_true", help="also save each seed's model")
@@ -180,6 +205,8 @@ def main(argv: list[str] | None = None) -> None:
     if args.plot:
         print(plot(args.plot))
         return
+    if args.eval_hold is not None and args.planner != "random_shooting":
+        raise ValueError(f"--eval-hold needs --planner random_shooting, got {args.planner!r}")
     args.out.mkdir(parents=True, exist_ok=True)
     for seed in args.seeds:
         result = run_seed(args, seed)

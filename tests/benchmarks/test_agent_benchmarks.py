@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import json
 
+import pytest
+
 from benchmarks import ensemble_latency, learn_gcg, planner_latency
 
 
@@ -83,3 +85,24 @@ def test_eval_planners_scores_one_model_with_each_planner(tmp_path):
     assert [r["variant"] for r in rows] == ["random_shooting:4", "hold:2", "cem:8"]
     assert all(r["mean_distance"] > 0 for r in rows)
     assert json.loads((tmp_path / "rows.json").read_text())["rows"][1]["variant"] == "hold:2"
+
+
+def test_learn_gcg_evaluates_with_the_eval_planner_and_trains_with_its_own(monkeypatch, tmp_path):
+    from gcg_agent import GCG
+    from gcg_agent.planners import make_planner
+
+    model = GCG("CnnPolicy", "GCGHallway-v0", num_samples=8, learning_starts=10, seed=0)
+    planner = make_planner("random_shooting", model.action_space, model.horizon, 8, hold=4)
+    callback = learn_gcg.DistanceEval("GCGHallway-v0", 20, 2, 0, planner)
+    seen = []
+
+    def spy(envs, policy, seed):
+        seen.append((len(envs), model.policy.planner.hold))
+        return [1.0] * len(envs)
+
+    monkeypatch.setattr(learn_gcg, "evaluate_distance_batched", spy)
+    model.learn(40, callback=callback)
+    assert seen == [(2, 4), (2, 4)] and model.policy.planner.hold == 1
+    assert [p["mean_distance"] for p in callback.curve] == [1.0, 1.0]
+    with pytest.raises(ValueError, match="--eval-hold needs --planner random_shooting"):
+        learn_gcg.main(["--planner", "cem", "--eval-hold", "2", "--out", str(tmp_path)])
