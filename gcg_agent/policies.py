@@ -139,11 +139,7 @@ class GCGModel(nn.Module):
                 gates = th.addmm(bias, state, weight)
                 gates[:, : 3 * units].sigmoid_()
                 g = gates[:, 3 * units :].tanh_()
-                i, f, o = (
-                    gates[:, :units],
-                    gates[:, units : 2 * units],
-                    gates[:, 2 * units : 3 * units],
-                )
+                i, f, o = gates[:, : 3 * units].chunk(3, dim=1)
                 c = th.addcmul(f * c, i, g)
                 h = th.mul(o, th.tanh(c), out=hidden[t])
                 state[:, width:] = h
