@@ -103,7 +103,8 @@ def plot_results(path: Path, results: dict[str, list[float]], train_steps: int) 
 
 
 def train_gcg(steps: int, seed: int, num_samples: int):
-    """GCG, collision preset (H = 16), trained for ``steps`` env steps."""
+    """GCG, collision preset (H = 16, each sampled action held 2 steps, as the learning
+    benchmark trains), trained for ``steps`` env steps."""
     from gcg_agent import GCG
 
     env = gym.make("GCGHallway-v0")
@@ -114,6 +115,7 @@ def train_gcg(steps: int, seed: int, num_samples: int):
         learning_starts=min(1000, steps // 2),
         gradient_steps=1,
         learning_rate=3e-4,
+        planner_kwargs={"hold": 2},
         seed=seed,
         device="cpu",
     )
