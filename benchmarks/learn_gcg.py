@@ -29,7 +29,7 @@ from stable_baselines3.common.utils import LinearSchedule
 
 import gcg_envs
 from gcg_agent import GCG
-from gcg_agent.planners import make_planner
+from gcg_agent.planners import Planner, make_planner
 from gcg_envs.evaluation import evaluate_distance_batched
 
 
@@ -42,7 +42,7 @@ class DistanceEval(BaseCallback):
     """
 
     def __init__(
-        self, env_id: str, every: int, episodes: int, seed: int, eval_planner: Any = None
+        self, env_id: str, every: int, episodes: int, seed: int, eval_planner: Planner | None = None
     ) -> None:
         super().__init__()
         self.eval_planner = eval_planner
