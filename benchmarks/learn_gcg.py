@@ -1,8 +1,9 @@
 """Learning benchmark: GCG (collision preset) on GCGHallway-v0, evaluated as it learns.
 
 Trains one run per seed for ``--steps`` env steps and every ``--eval-every`` steps evaluates the
-deterministic planner on a separate env for ``--eval-episodes`` episodes (each capped at 1000
-steps = 500 m). Writes one JSON per seed (atomically) and a learning-curve PNG.
+deterministic planner on ``--eval-episodes`` episodes run side by side in separate envs (each
+capped at 1000 steps = 500 m; ``--eval-hold`` sets the evaluation planner's hold). Writes one
+JSON per seed (atomically) and a learning-curve PNG.
 
 Usage::
 
