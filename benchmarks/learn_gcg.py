@@ -29,8 +29,9 @@ from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.utils import LinearSchedule
 
 import gcg_envs
+from benchmarks.eval_planners import planner_of
 from gcg_agent import GCG
-from gcg_agent.planners import Planner, make_planner
+from gcg_agent.planners import Planner
 from gcg_envs.evaluation import evaluate_distance_batched
 
 
@@ -48,7 +49,7 @@ class DistanceEval(BaseCallback):
         super().__init__()
         self.eval_planner = eval_planner
         self.eval_envs = [gym.make(env_id) for _ in range(episodes)]
-        self.every, self.episodes, self.seed = every, episodes, seed
+        self.every, self.seed = every, seed
         self.curve: list[dict[str, Any]] = []
         self.train_collisions = 0
         self.start = time.perf_counter()
@@ -111,15 +112,7 @@ def run_seed(args: argparse.Namespace, seed: int) -> dict[str, Any]:
         seed=seed,
         device="cpu",
     )
-    eval_planner = None
-    if args.eval_hold is not None:
-        eval_planner = make_planner(
-            "random_shooting",
-            env.action_space,
-            model.horizon,
-            args.num_samples,
-            hold=args.eval_hold,
-        )
+    eval_planner = None if args.eval_hold is None else planner_of(f"hold:{args.eval_hold}", model)
     callback = DistanceEval(args.env, args.eval_every, args.eval_episodes, seed, eval_planner)
     start = time.perf_counter()
     model.learn(args.steps, callback=callback)

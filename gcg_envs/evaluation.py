@@ -47,7 +47,7 @@ def evaluate_distance_batched(
     if not envs:
         raise ValueError("evaluate_distance_batched needs at least one env, got none")
     observations = [env.reset(seed=seed + i)[0] for i, env in enumerate(envs)]
-    distances: list[float | None] = [None] * len(envs)
+    distances: dict[int, float] = {}
     running = list(range(len(envs)))
     while running:
         actions = policy(np.stack([observations[i] for i in running]))
@@ -63,4 +63,4 @@ def evaluate_distance_batched(
             else:
                 still.append(i)
         running = still
-    return [float(d) for d in distances if d is not None]
+    return [distances[i] for i in range(len(envs))]
