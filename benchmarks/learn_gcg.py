@@ -109,6 +109,7 @@ def run_seed(args: argparse.Namespace, seed: int) -> dict[str, Any]:
             if args.planner == "cem"
             else {"hold": args.hold}
         ),
+        average_tau=args.average_tau,
         seed=seed,
         device="cpu",
     )
@@ -181,6 +182,12 @@ def main(argv: list[str] | None = None) -> None:
         choices=["constant", "linear"],
         default="constant",
         help="linear: decay the learning rate to 0 at the last step",
+    )
+    parser.add_argument(
+        "--average-tau",
+        type=float,
+        default=0.0,
+        help="evaluate with a running average of the weights (GCG's average_tau; 0: online)",
     )
     parser.add_argument("--planner", default="random_shooting", choices=["random_shooting", "cem"])
     parser.add_argument("--hold", type=int, default=1, help="random shooting: steps per action")

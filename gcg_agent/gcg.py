@@ -93,6 +93,11 @@ class GCG(OffPolicyAlgorithm):
     :param target_num_samples: sequences sampled to pick the double-Q argmax action sequence
         at the next state (all sequences when a Discrete space has fewer).
     :param max_grad_norm: gradient-norm clipping.
+    :param average_tau: tau of a running (Polyak) average of the weights that deterministic
+        predictions plan with; exploration plans with the online weights. After gradient step n
+        the average moves ``max(average_tau, 1 / n)`` of the way to the online weights (the plain
+        mean of the first 1 / tau steps, then an exponential average over about 1 / tau steps).
+        0 (default, the paper): deterministic predictions use the online weights.
     :param exploration_schedule: ``[(env_step, value), ...]``: the Gaussian noise std on
         continuous actions (default 0.25 -> 0.05 -> 0.005 at steps 0, 25k, 50k) or the
         epsilon of epsilon-greedy on discrete actions (default 1.0 -> 0.1 -> 0.01). A function of
@@ -152,6 +157,7 @@ class GCG(OffPolicyAlgorithm):
         target_update_interval: int = 1000,
         target_num_samples: int = 128,
         max_grad_norm: float = 10.0,
+        average_tau: float = 0.0,
         exploration_schedule: list[tuple[int, float]] | None = None,
         collision_key: str = "collision",
         value_weight: float = 1.0,
@@ -189,6 +195,12 @@ class GCG(OffPolicyAlgorithm):
         ):
             if not isinstance(value, (int, np.integer)) or value < low:
                 raise ValueError(f"{name} = {value!r} is not allowed: must be an integer >= {low}")
+        if not (isinstance(average_tau, (int, float)) and 0.0 <= average_tau <= 1.0):
+            raise ValueError(
+                f"average_tau = {average_tau!r} is not allowed: must be a number in [0, 1] "
+                "(0: no averaged weights)"
+            )
+        self.average_tau = float(average_tau)
         self._check_uncertainty(ensemble_size, dropout, mc_samples, risk_lambda, risk_const)
         if (ensemble_size > 1 or dropout or risk_lambda or risk_const or speed_cost) and (
             self.objective != "collision" or self.bootstrap
@@ -258,6 +270,7 @@ class GCG(OffPolicyAlgorithm):
             "value_weight": self.value_weight,
             "speed_weight": self.speed_weight,
             "use_target": self.bootstrap,
+            "use_average": self.average_tau > 0,
             "ensemble_size": self.ensemble_size,
             "dropout": self.dropout,
             "mc_samples": self.mc_samples,
@@ -325,7 +338,8 @@ class GCG(OffPolicyAlgorithm):
             in its bounds; Discrete: (n, H) or (n, H, 1) integer actions).
         :return: ``mean`` = sigmoid(E[f]), ``std`` = sqrt(Var[f]) of the pre-sigmoid outputs
             over members and dropout passes, ``risk`` = sigmoid(E[f] + risk_lambda * std +
-            risk_const); each (n, H). Dropout passes use the deterministic planning seed.
+            risk_const); each (n, H). Dropout passes use the deterministic planning seed, and
+            the weights are those of deterministic plans (the average with ``average_tau > 0``).
         """
         sequences = self._model_actions(np.asarray(action_sequences))
         self.policy.set_training_mode(False)
@@ -335,9 +349,12 @@ class GCG(OffPolicyAlgorithm):
                 f"observation has shape {np.shape(observation)}: collision_estimates takes one "
                 f"observation of the env's observation space {self.observation_space}"
             )
+        model = self.policy.planning_model(deterministic=True)
         with th.no_grad():
-            state = self.policy.encode(obs_tensor)
-            found = self.policy.estimates(state, sequences[None], self.policy.dropout_scales(True))
+            state = self.policy.encode(obs_tensor, model)
+            found = self.policy.estimates(
+                state, sequences[None], self.policy.dropout_scales(True), model
+            )
         return {key: value[0].cpu().numpy() for key, value in found.items()}
 
     def _model_actions(self, sequences: np.ndarray) -> th.Tensor:
@@ -516,12 +533,21 @@ class GCG(OffPolicyAlgorithm):
                     f"GCG gradient norm is {norm.item()} {where}; the weights were not updated."
                 )
             self.policy.optimizer.step()
+            self._update_average(self._n_updates + step + 1)
             for key, value in {"train/loss": loss.item(), **logs}.items():
                 totals.setdefault(key, []).append(value)
         self._n_updates += gradient_steps
         self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
         for key, values in totals.items():
             self.logger.record(key, float(np.mean(values)))
+
+    def _update_average(self, n_updates: int) -> None:
+        """Move the averaged weights ``max(average_tau, 1 / n_updates)`` towards the online ones."""
+        average = self.policy.model_average
+        if average is None:
+            return
+        tau = max(self.average_tau, 1.0 / n_updates)
+        polyak_update(self.policy.model.parameters(), average.parameters(), tau)
 
     def _setup_learn(
         self,

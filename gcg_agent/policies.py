@@ -177,6 +177,9 @@ class GCGPolicy(BasePolicy):
     :param speed_weight: reward per unit of normalised speed command (second action entry),
         summed over the sequence, added to the objective (0: off).
     :param use_target: also build a target copy of the model (bootstrapped presets).
+    :param use_average: also keep ``model_average``, a running (Polyak) average of the model's
+        weights that the algorithm updates after each gradient step; deterministic plans score
+        with it, stochastic (exploration) plans with the online model.
     :param net_arch: hidden sizes of the MLP after the features extractor (default: [128] after
         NatureCNN's 256 units, as the paper's FC 256 + FC 128; [256, 128] for vector inputs).
     :param action_net_arch: hidden sizes of the action embedding (default [16, 16]).
@@ -215,6 +218,7 @@ class GCGPolicy(BasePolicy):
         value_weight: float = 1.0,
         speed_weight: float = 0.0,
         use_target: bool = False,
+        use_average: bool = False,
         net_arch: list[int] | None = None,
         action_net_arch: list[int] | None = None,
         rnn_units: int = 64,
@@ -273,7 +277,7 @@ class GCGPolicy(BasePolicy):
         self.planner_name = planner
         self.planner_kwargs = dict(planner_kwargs or {})
         self.objective, self.value_weight, self.speed_weight = objective, value_weight, speed_weight
-        self.use_target = use_target
+        self.use_target, self.use_average = use_target, use_average
         self.net_arch = net_arch
         self.action_net_arch = [16, 16] if action_net_arch is None else action_net_arch
         self.rnn_units, self.head_net_arch = rnn_units, head_net_arch
@@ -316,6 +320,10 @@ class GCGPolicy(BasePolicy):
         if self.model_target is not None:
             self.model_target.load_state_dict(self.model.state_dict())
             self.model_target.train(False)
+        self.model_average = self._make_model() if self.use_average else None
+        if self.model_average is not None:
+            self.model_average.load_state_dict(self.model.state_dict())
+            self.model_average.train(False)
         kwargs = dict(self.optimizer_kwargs)
         if self.optimizer_class is th.optim.Adam and not {"fused", "foreach"} & set(kwargs):
             # One fused kernel for every tensor: 3x faster steps than the per-tensor loop on
@@ -334,6 +342,7 @@ class GCGPolicy(BasePolicy):
             value_weight=self.value_weight,
             speed_weight=self.speed_weight,
             use_target=self.use_target,
+            use_average=self.use_average,
             net_arch=self.net_arch,
             action_net_arch=self.action_net_arch,
             rnn_units=self.rnn_units,
@@ -384,23 +393,36 @@ class GCGPolicy(BasePolicy):
         h0, c0 = self.encode(obs, model)
         return model.unroll(h0, c0, actions)
 
+    def planning_model(self, deterministic: bool) -> GCGModel | GCGEnsemble:
+        """The network a plan scores with: the averaged weights for deterministic plans when
+        ``use_average`` is set, else the online model."""
+        if deterministic and self.model_average is not None:
+            return self.model_average
+        return self.model
+
     def estimates(
-        self, state: tuple[th.Tensor, th.Tensor], candidates: th.Tensor, scales: th.Tensor | None
+        self,
+        state: tuple[th.Tensor, th.Tensor],
+        candidates: th.Tensor,
+        scales: th.Tensor | None,
+        model: GCGModel | GCGEnsemble | None = None,
     ) -> dict[str, th.Tensor]:
         """Collision ``mean``, ``std`` and ``risk`` (N, K, H) of candidates (N, K, H, A) from the
-        encodings of N observations; ``scales`` are the ensemble's dropout scales."""
+        encodings of N observations by ``model`` (default: the online model); ``scales`` are the
+        ensemble's dropout scales."""
+        model = self.model if model is None else model
         batch, k = candidates.shape[:2]
         flat = candidates.reshape(batch * k, *candidates.shape[2:])
         h0, c0 = state
-        if isinstance(self.model, GCGEnsemble):
+        if isinstance(model, GCGEnsemble):
             assert scales is not None
             if batch > 1:
                 h0, c0 = (s.repeat_interleave(k, dim=1) for s in state)
-            logits = self.model.rollout_logits(h0, c0, flat, scales).flatten(0, 1)
+            logits = model.rollout_logits(h0, c0, flat, scales).flatten(0, 1)
         else:
             if batch > 1:
                 h0, c0 = (s.repeat_interleave(k, dim=0) for s in state)
-            logits = self.model.rollout(h0, c0, flat, values=False)[0][None]
+            logits = model.rollout(h0, c0, flat, values=False)[0][None]
         found = risk_estimates(logits, self.risk_lambda, self.risk_const)
         return {key: value.reshape(batch, k, -1) for key, value in found.items()}
 
@@ -420,16 +442,18 @@ class GCGPolicy(BasePolicy):
         self,
         state: tuple[th.Tensor, th.Tensor],
         candidates: th.Tensor,
-        model: GCGModel | None = None,
+        model: GCGModel | GCGEnsemble | None = None,
         scales: th.Tensor | None = None,
     ) -> th.Tensor:
-        """Planning objective of candidates (B, K, H, A) from encodings (B, U): (B, K)."""
-        if model is None and self.uses_estimates:
-            risk = self.estimates(state, candidates, scales)["risk"]
+        """Planning objective of candidates (B, K, H, A) from encodings (B, U) by ``model``
+        (default: the online model): (B, K)."""
+        model = self.model if model is None else model
+        if self.uses_estimates:
+            risk = self.estimates(state, candidates, scales, model)["risk"]
             if self.cost is not None:
                 return -self.cost(candidates[..., 1], risk)
             return -risk.sum(dim=-1)
-        model = self.model if model is None else model
+        assert isinstance(model, GCGModel)
         batch, k = candidates.shape[:2]
         h0, c0 = state if batch == 1 else (s.repeat_interleave(k, dim=0) for s in state)
         flat = candidates.reshape(batch * k, *candidates.shape[2:])
@@ -466,12 +490,14 @@ class GCGPolicy(BasePolicy):
         """Best action sequences (B, H, A) in the model's action format, and the planner state.
 
         Deterministic planning draws one set of samples from a fixed seed and scores it for every
-        observation, so an observation's plan does not depend on the others in the batch.
+        observation, so an observation's plan does not depend on the others in the batch; it
+        scores with :meth:`planning_model` (the averaged weights when ``use_average`` is set).
         """
-        state = self.encode(obs)
+        model = self.planning_model(deterministic)
+        state = self.encode(obs, model)
         scales = self.dropout_scales(deterministic)
         return self.planner.plan(
-            lambda c: self.score_sequences(state, c, scales=scales),
+            lambda c: self.score_sequences(state, c, model, scales),
             state[0].shape[-2],
             self.generator(deterministic),
             self.device,
@@ -524,8 +550,9 @@ class GCGPolicy(BasePolicy):
 
     def set_training_mode(self, mode: bool) -> None:
         super().set_training_mode(mode)
-        if self.model_target is not None:
-            self.model_target.train(False)
+        for frozen in (self.model_target, self.model_average):
+            if frozen is not None:
+                frozen.train(False)
 
 
 class MlpPolicy(GCGPolicy):

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -222,10 +224,12 @@ def test_nan_loss_stops_with_a_clear_error_and_keeps_the_weights(tmp_path, monke
         ({"objective": "value"}, "only trained with bootstrap=True"),
         ({"planner": "mppi"}, "planner = 'mppi'"),
         ({"exploration_schedule": [(10, 1.0), (5, 0.1)]}, "strictly increasing"),
+        ({"average_tau": 1.5}, "average_tau = 1.5 is not allowed: must be a number in [0, 1]"),
+        ({"average_tau": "0.1"}, "average_tau = '0.1' is not allowed"),
     ],
 )
 def test_bad_arguments_are_clear_errors(kwargs, fragment):
-    with pytest.raises(ValueError, match=fragment.replace("(", r"\(").replace(")", r"\)")):
+    with pytest.raises(ValueError, match=re.escape(fragment)):
         GCG("CnnPolicy", gym.make("GCGHallway-v0"), **{**TINY, **kwargs})
 
 
@@ -298,3 +302,59 @@ def test_adam_is_fused_unless_the_user_chooses(optimizer_kwargs, fused):
     policy_kwargs = None if optimizer_kwargs is None else {"optimizer_kwargs": optimizer_kwargs}
     model = tiny(gym.make("GCGHallway-v0"), policy_kwargs=policy_kwargs).learn(50)
     assert model.policy.optimizer.defaults["fused"] is fused and model._n_updates > 0
+
+
+def test_averaged_weights_follow_the_running_mean_and_plan_deterministic_predictions(tmp_path):
+    env = gym.make("GCGHallway-v0")
+    model = tiny(env, average_tau=0.25, learning_starts=20)
+    policy = model.policy
+    assert tiny(env).policy.model_average is None  # off by default, as the paper
+    online_history = []
+    real_step = policy.optimizer.step
+
+    def recording_step(*args, **kwargs):
+        out = real_step(*args, **kwargs)
+        online_history.append([p.detach().clone() for p in policy.model.parameters()])
+        return out
+
+    policy.optimizer.step = recording_step
+    model.learn(40)
+    policy.optimizer.step = real_step
+    assert len(online_history) == model._n_updates > 4
+    # max(tau, 1/n): the plain mean of the first 1 / tau = 4 steps, then tau = 0.25 of the way
+    expected = [th.stack([h[i] for h in online_history[:4]]).mean(0) for i in range(2)]
+    for weights in online_history[4:]:
+        expected = [0.75 * e + 0.25 * weights[i] for i, e in enumerate(expected)]
+    for got, want in zip(list(policy.model_average.parameters())[:2], expected, strict=True):
+        th.testing.assert_close(got, want)
+    obs, _ = env.reset(seed=3)
+    obs_tensor, _ = policy.obs_to_tensor(obs)
+    scored_with = []
+    real_score = policy.score_sequences
+
+    def recording_score(state, candidates, model=None, scales=None):
+        scored_with.append(model)
+        return real_score(state, candidates, model, scales)
+
+    policy.score_sequences = recording_score
+    model.predict(obs, deterministic=True)
+    model.predict(obs, deterministic=False)
+    policy.score_sequences = real_score
+    assert scored_with == [policy.model_average, policy.model]  # exploration: online weights
+    # deterministic predictions plan with the averaged weights: giving the average the online
+    # weights changes them, and saving keeps the average
+    averaged, _ = model.predict(obs, deterministic=True)
+    model.save(tmp_path / "averaged")
+    loaded = GCG.load(tmp_path / "averaged", env=env, device="cpu")
+    np.testing.assert_array_equal(loaded.predict(obs, deterministic=True)[0], averaged)
+    scores = {}
+    for name, network in (("average", policy.model_average), ("online", policy.model)):
+        with th.no_grad():
+            state = policy.encode(obs_tensor, network)
+            candidates = policy.planner.uniform((1, 64), policy.generator(True), policy.device)
+            scores[name] = policy.score_sequences(state, candidates, network)
+    assert not th.allclose(scores["average"], scores["online"])
+    policy.model_average.load_state_dict(policy.model.state_dict())
+    with th.no_grad():
+        state = policy.encode(obs_tensor)
+        th.testing.assert_close(policy.score_sequences(state, candidates), scores["online"])
