@@ -19,6 +19,7 @@ import json
 import os
 import platform
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -86,8 +87,18 @@ class DistanceEval(BaseCallback):
             )
         return True
 
+    def results(self) -> dict[str, Any]:
+        """What the run's JSON records from the evaluations."""
+        return {"curve": self.curve}
 
-def run_seed(args: argparse.Namespace, seed: int) -> dict[str, Any]:
+
+#: Builds the evaluation callback from (env_id, every, episodes, seed, eval_planner).
+CallbackFactory = Callable[[str, int, int, int, Planner | None], DistanceEval]
+
+
+def run_seed(
+    args: argparse.Namespace, seed: int, make_callback: CallbackFactory = DistanceEval
+) -> dict[str, Any]:
     th.set_num_threads(args.threads)
     env = gym.make(args.env)
     model = GCG(
@@ -114,7 +125,7 @@ def run_seed(args: argparse.Namespace, seed: int) -> dict[str, Any]:
         device="cpu",
     )
     eval_planner = None if args.eval_hold is None else planner_of(f"hold:{args.eval_hold}", model)
-    callback = DistanceEval(args.env, args.eval_every, args.eval_episodes, seed, eval_planner)
+    callback = make_callback(args.env, args.eval_every, args.eval_episodes, seed, eval_planner)
     start = time.perf_counter()
     model.learn(args.steps, callback=callback)
     if args.save:
@@ -123,7 +134,7 @@ def run_seed(args: argparse.Namespace, seed: int) -> dict[str, Any]:
         "seed": seed,
         "env": args.env,
         "settings": {k: v for k, v in vars(args).items() if k not in ("seeds", "out", "plot")},
-        "curve": callback.curve,
+        **callback.results(),
         "wall_clock_s": time.perf_counter() - start,
         "date": dt.date.today().isoformat(),
         "machine": f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores",
@@ -165,7 +176,8 @@ def plot(out: Path) -> Path:
     return path
 
 
-def main(argv: list[str] | None = None) -> None:
+def main(argv: list[str] | None = None, make_callback: CallbackFactory = DistanceEval) -> None:
+    """Run the benchmark; ``make_callback`` lets an ablation evaluate more at each point."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--env", default="GCGHallway-v0")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
@@ -210,7 +222,7 @@ def main(argv: list[str] | None = None) -> None:
         raise ValueError(f"--eval-hold needs --planner random_shooting, got {args.planner!r}")
     args.out.mkdir(parents=True, exist_ok=True)
     for seed in args.seeds:
-        result = run_seed(args, seed)
+        result = run_seed(args, seed, make_callback)
         path = args.out / f"seed_{seed}.json"
         tmp = path.with_suffix(".tmp")
         tmp.write_text(json.dumps(result, indent=1))

@@ -106,3 +106,20 @@ def test_learn_gcg_evaluates_with_the_eval_planner_and_trains_with_its_own(monke
     assert [p["mean_distance"] for p in callback.curve] == [1.0, 1.0]
     with pytest.raises(ValueError, match="--eval-hold needs --planner random_shooting"):
         learn_gcg.main(["--planner", "cem", "--eval-hold", "2", "--out", str(tmp_path)])
+
+
+def test_average_ablation_evaluates_each_average_beside_the_online_weights(tmp_path):
+    from benchmarks import average_ablation
+
+    average_ablation.main(
+        "--taus 1 0.01 --seeds 0 --steps 120 --eval-every 60 --eval-episodes 2 "
+        f"--num-samples 8 --learning-starts 40 --out {tmp_path}".split()
+    )
+    result = json.loads((tmp_path / "seed_0.json").read_text())
+    assert result["taus"] == [1.0, 0.01]
+    rows = result["averages"]
+    assert [r["env_steps"] for r in rows] == [60, 120]
+    # tau = 1: the average is the online weights, so it drives exactly the online curve
+    assert [r["average_1"] for r in rows] == [p["mean_distance"] for p in result["curve"]]
+    with pytest.raises(ValueError, match=r"taus \[0.0\] are not allowed"):
+        average_ablation.AveragedDistanceEval("GCGHallway-v0", 60, 1, 0, taus=(0.0,))
