@@ -44,6 +44,12 @@ class AveragedDistanceEval(learn_gcg.DistanceEval):
         self.rows: list[dict[str, Any]] = []
 
     def _on_training_start(self) -> None:
+        if self.model.policy.model_average is not None:
+            raise ValueError(
+                f"average_tau = {self.model.average_tau}: the ablation swaps its averages into "
+                "the online model, which deterministic plans would not use; run it without "
+                "--average-tau"
+            )
         weights = self.model.policy.model.state_dict()
         self.averages = {tau: copy.deepcopy(weights) for tau in self.taus}
 
