@@ -25,7 +25,6 @@ import numpy as np
 import torch as th
 
 from benchmarks import learn_gcg
-from gcg_envs.evaluation import evaluate_distance_batched
 
 
 class AveragedDistanceEval(learn_gcg.DistanceEval):
@@ -69,22 +68,13 @@ class AveragedDistanceEval(learn_gcg.DistanceEval):
     def _evaluate_averages(self) -> dict[str, float]:
         policy = self.model.policy
         online = copy.deepcopy(policy.model.state_dict())
-        training_planner = policy.planner
-        if self.eval_planner is not None:
-            policy.planner = self.eval_planner
         found = {}
         try:
             for tau, average in self.averages.items():
                 policy.model.load_state_dict(average)
-                distances = evaluate_distance_batched(
-                    self.eval_envs,
-                    lambda obs: self.model.predict(obs, deterministic=True)[0],
-                    seed=10_000 + 100 * self.seed,
-                )
-                found[f"average_{tau:g}"] = float(np.mean(distances))
+                found[f"average_{tau:g}"] = float(np.mean(self.evaluate()))
         finally:
             policy.model.load_state_dict(online)
-            policy.planner = training_planner
         return found
 
     def results(self) -> dict[str, Any]:

@@ -59,17 +59,7 @@ class DistanceEval(BaseCallback):
         self.train_collisions += sum(bool(i.get("collision")) for i in self.locals["infos"])
         if self.num_timesteps % self.every == 0:
             begin = time.perf_counter()
-            training_planner = self.model.policy.planner
-            if self.eval_planner is not None:
-                self.model.policy.planner = self.eval_planner
-            try:
-                distances = evaluate_distance_batched(
-                    self.eval_envs,
-                    lambda obs: self.model.predict(obs, deterministic=True)[0],
-                    seed=10_000 + 100 * self.seed,
-                )
-            finally:
-                self.model.policy.planner = training_planner
+            distances = self.evaluate()
             point = {
                 "env_steps": self.num_timesteps,
                 "mean_distance": float(np.mean(distances)),
@@ -86,6 +76,22 @@ class DistanceEval(BaseCallback):
                 flush=True,
             )
         return True
+
+    def evaluate(self) -> list[float]:
+        """Metres driven in each evaluation episode by the model's deterministic plans, with
+        ``eval_planner`` in place of the training planner if one is given."""
+        policy = self.model.policy
+        training_planner = policy.planner
+        if self.eval_planner is not None:
+            policy.planner = self.eval_planner
+        try:
+            return evaluate_distance_batched(
+                self.eval_envs,
+                lambda obs: self.model.predict(obs, deterministic=True)[0],
+                seed=10_000 + 100 * self.seed,
+            )
+        finally:
+            policy.planner = training_planner
 
     def results(self) -> dict[str, Any]:
         """What the run's JSON records from the evaluations."""

@@ -341,8 +341,8 @@ def test_averaged_weights_follow_the_running_mean_and_plan_deterministic_predict
     model.predict(obs, deterministic=False)
     policy.score_sequences = real_score
     assert scored_with == [policy.model_average, policy.model]  # exploration: online weights
-    # deterministic predictions plan with the averaged weights: giving the average the online
-    # weights changes them, and saving keeps the average
+    # saving keeps the average; the two networks score differently, and once the average holds
+    # the online weights it scores as the online model
     averaged, _ = model.predict(obs, deterministic=True)
     model.save(tmp_path / "averaged")
     loaded = GCG.load(tmp_path / "averaged", env=env, device="cpu")
