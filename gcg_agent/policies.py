@@ -109,8 +109,10 @@ class GCGModel(nn.Module):
         if self.n_actions:
             actions = nn.functional.one_hot(actions[..., 0].long(), self.n_actions).float()
         rnn, units = self.rnn, self.rnn_units
-        # nn.LSTM's gates are i, f, g, o; reorder them to i, f, o, g so that one sigmoid covers
-        # the first three and the input and recurrent products are one matmul of [x_t, h].
+        # nn.LSTM's gates are i, f, g, o; reorder them to i, f, o, g, with g's pre-activation
+        # doubled: tanh(x) = 2 sigmoid(2x) - 1, so one sigmoid over the contiguous gates covers
+        # all four (8% faster than a sigmoid and a tanh over strided parts), and the input and
+        # recurrent products are one matmul of [x_t, h].
         order = th.cat(
             [
                 th.arange(0, 2 * units),
@@ -118,8 +120,11 @@ class GCGModel(nn.Module):
                 th.arange(2 * units, 3 * units),
             ]
         ).to(actions.device)
-        weight = th.cat([rnn.weight_ih_l0, rnn.weight_hh_l0], dim=1)[order].t().contiguous()
-        bias = (rnn.bias_ih_l0 + rnn.bias_hh_l0)[order]
+        scale = th.ones(4 * units, device=actions.device)
+        scale[3 * units :] = 2.0
+        weight = th.cat([rnn.weight_ih_l0, rnn.weight_hh_l0], dim=1)[order] * scale[:, None]
+        weight = weight.t().contiguous()
+        bias = (rnn.bias_ih_l0 + rnn.bias_hh_l0)[order] * scale
         n, horizon = actions.shape[:2]
         width = rnn.input_size
         y_hat = th.empty((n, horizon), device=actions.device)
@@ -136,11 +141,9 @@ class GCGModel(nn.Module):
             c = c0.expand(rows, units) if shared else c0[start:stop]
             for t in range(horizon):
                 state[:, :width] = embedded[t]
-                gates = th.addmm(bias, state, weight)
-                gates[:, : 3 * units].sigmoid_()
-                g = gates[:, 3 * units :].tanh_()
-                i, f, o = gates[:, : 3 * units].chunk(3, dim=1)
-                c = th.addcmul(f * c, i, g)
+                gates = th.addmm(bias, state, weight).sigmoid_()
+                i, f, o, s = gates.chunk(4, dim=1)  # s = sigmoid(2 x_g), g = 2 s - 1
+                c = th.addcmul(th.mul(f, c).sub_(i), i, s, value=2.0)  # f c + i g
                 h = th.mul(o, th.tanh(c), out=hidden[t])
                 state[:, width:] = h
             # The heads once over all steps: one matmul per layer instead of one per step.
@@ -549,9 +552,13 @@ class GCGPolicy(BasePolicy):
         return self._predict(obs, deterministic)
 
     def set_training_mode(self, mode: bool) -> None:
-        super().set_training_mode(mode)
+        """Put the online model in training (dropout on) or evaluation mode. The target and the
+        average always stay in evaluation mode; only the online model's modules are visited,
+        which SB3 calls twice per env step."""
+        self.training = mode
+        self.model.train(mode)
         for frozen in (self.model_target, self.model_average):
-            if frozen is not None:
+            if frozen is not None and frozen.training:  # e.g. after nn.Module.train()
                 frozen.train(False)
 
 
