@@ -27,6 +27,7 @@ from stable_baselines3.common.torch_layers import (
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 
+from gcg_agent.lstm_step import fused_lstm_weights, lstm_step
 from gcg_agent.planners import Planner, make_planner
 from gcg_agent.uncertainty import GCGEnsemble, SpeedCost, risk_estimates
 
@@ -109,22 +110,7 @@ class GCGModel(nn.Module):
         if self.n_actions:
             actions = nn.functional.one_hot(actions[..., 0].long(), self.n_actions).float()
         rnn, units = self.rnn, self.rnn_units
-        # nn.LSTM's gates are i, f, g, o; reorder them to i, f, o, g, with g's pre-activation
-        # doubled: tanh(x) = 2 sigmoid(2x) - 1, so one sigmoid over the contiguous gates covers
-        # all four (8% faster than a sigmoid and a tanh over strided parts), and the input and
-        # recurrent products are one matmul of [x_t, h].
-        order = th.cat(
-            [
-                th.arange(0, 2 * units),
-                th.arange(3 * units, 4 * units),
-                th.arange(2 * units, 3 * units),
-            ]
-        ).to(actions.device)
-        scale = th.ones(4 * units, device=actions.device)
-        scale[3 * units :] = 2.0
-        weight = th.cat([rnn.weight_ih_l0, rnn.weight_hh_l0], dim=1)[order] * scale[:, None]
-        weight = weight.t().contiguous()
-        bias = (rnn.bias_ih_l0 + rnn.bias_hh_l0)[order] * scale
+        weight, bias = fused_lstm_weights(rnn)  # one matmul of [x_t, h] per step
         n, horizon = actions.shape[:2]
         width = rnn.input_size
         y_hat = th.empty((n, horizon), device=actions.device)
@@ -141,10 +127,7 @@ class GCGModel(nn.Module):
             c = c0.expand(rows, units) if shared else c0[start:stop]
             for t in range(horizon):
                 state[:, :width] = embedded[t]
-                gates = th.addmm(bias, state, weight).sigmoid_()
-                i, f, o, s = gates.chunk(4, dim=1)  # s = sigmoid(2 x_g), g = 2 s - 1
-                c = th.addcmul(th.mul(f, c).sub_(i), i, s, value=2.0)  # f c + i g
-                h = th.mul(o, th.tanh(c), out=hidden[t])
+                h, c = lstm_step(th.addmm(bias, state, weight), c, out=hidden[t])
                 state[:, width:] = h
             # The heads once over all steps: one matmul per layer instead of one per step.
             flat = hidden.view(horizon * rows, units)

@@ -30,6 +30,8 @@ import numpy as np
 import torch as th
 from torch import nn
 
+from gcg_agent.lstm_step import fused_lstm_weights, lstm_step
+
 __all__ = ["GCGEnsemble", "SpeedCost", "bootstrap_counts", "risk_estimates"]
 
 
@@ -202,10 +204,9 @@ class GCGEnsemble(nn.Module):
         members, units = len(self), self.rnn_units
         n, horizon = actions.shape[:2]
         width = first.rnn.input_size
-        weight = th.stack(
-            [th.cat([m.rnn.weight_ih_l0, m.rnn.weight_hh_l0], dim=1).t() for m in self.members]
-        )
-        bias = th.stack([m.rnn.bias_ih_l0 + m.rnn.bias_hh_l0 for m in self.members])[:, None]
+        fused = [fused_lstm_weights(m.rnn) for m in self.members]
+        weight = th.stack([w for w, _ in fused])  # (B, width + U, 4U)
+        bias = th.stack([b for _, b in fused])[:, None]
         head = list(first.y_head)
         linear_at = [i for i, layer in enumerate(head) if isinstance(layer, nn.Linear)]
         hidden_layers = {i: self._stacked_linear(i) for i in linear_at[:-1]}
@@ -225,13 +226,7 @@ class GCGEnsemble(nn.Module):
             c = c0.expand(members, rows, units) if shared else c0[:, start:stop]
             for t in range(horizon):
                 state[..., :width] = embedded[:, :, t]
-                gates = th.baddbmm(bias, state, weight)  # i, f, g, o as nn.LSTM
-                gates[..., : 2 * units].sigmoid_()
-                gates[..., 2 * units : 3 * units].tanh_()
-                gates[..., 3 * units :].sigmoid_()
-                i, f, g, o = gates.chunk(4, dim=-1)
-                c = th.addcmul(f * c, i, g)
-                h = o * th.tanh(c)
+                h, c = lstm_step(th.baddbmm(bias, state, weight), c)
                 state[..., width:] = h
                 x = h
                 for index, layer in enumerate(head[: linear_at[-1]]):
