@@ -29,15 +29,20 @@ from gcg_envs.evaluation import evaluate_distance_batched
 
 def planner_of(variant: str, model: GCG) -> Any:
     """``random_shooting:K``, ``hold:N`` (random shooting, the model's K, each action held N
-    steps) or ``cem:K`` (3 iterations, K / 8 elites)."""
+    steps), ``hold:N:K`` (the same with K sequences) or ``cem:K`` (3 iterations, K / 8 elites)."""
     name, _, value = variant.partition(":")
-    if not value.isdigit():
-        raise ValueError(f"variant {variant!r}: expected name:integer, e.g. random_shooting:256")
+    numbers = value.split(":")
+    if not all(n.isdigit() for n in numbers) or len(numbers) > (2 if name == "hold" else 1):
+        raise ValueError(
+            f"variant {variant!r}: expected name:integer (hold also name:integer:integer), "
+            "e.g. random_shooting:256, hold:4 or hold:4:512"
+        )
     space, horizon, k = model.action_space, model.horizon, model.num_samples
     if name == "random_shooting":
         return make_planner("random_shooting", space, horizon, int(value))
     if name == "hold":
-        return make_planner("random_shooting", space, horizon, k, hold=int(value))
+        k = int(numbers[1]) if len(numbers) == 2 else k
+        return make_planner("random_shooting", space, horizon, k, hold=int(numbers[0]))
     if name == "cem":
         return make_planner(
             "cem", space, horizon, int(value), iterations=3, elites=max(1, int(value) // 8)

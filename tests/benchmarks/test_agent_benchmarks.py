@@ -87,6 +87,22 @@ def test_eval_planners_scores_one_model_with_each_planner(tmp_path):
     assert json.loads((tmp_path / "rows.json").read_text())["rows"][1]["variant"] == "hold:2"
 
 
+def test_planner_of_parses_each_variant_and_names_a_bad_one():
+    from benchmarks.eval_planners import planner_of
+    from gcg_agent import GCG
+
+    model = GCG("CnnPolicy", "GCGHallway-v0", num_samples=8, seed=0)
+    assert (planner_of("hold:4", model).num_samples, planner_of("hold:4", model).hold) == (8, 4)
+    held = planner_of("hold:4:512", model)
+    assert (held.num_samples, held.hold) == (512, 4)
+    assert planner_of("random_shooting:64", model).num_samples == 64
+    for bad in ("hold:4:", "hold:x", "random_shooting:4:8", "cem"):
+        with pytest.raises(ValueError, match=f"variant '{bad}': expected name:integer"):
+            planner_of(bad, model)
+    with pytest.raises(ValueError, match="name must be random_shooting, hold or cem"):
+        planner_of("mppi:8", model)
+
+
 def test_learn_gcg_evaluates_with_the_eval_planner_and_trains_with_its_own(monkeypatch, tmp_path):
     from gcg_agent import GCG
     from gcg_agent.planners import make_planner
