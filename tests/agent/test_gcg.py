@@ -304,6 +304,17 @@ def test_adam_is_fused_unless_the_user_chooses(optimizer_kwargs, fused):
     assert model.policy.optimizer.defaults["fused"] is fused and model._n_updates > 0
 
 
+def test_training_mode_switches_the_online_model_and_keeps_target_and_average_in_eval():
+    policy = tiny(gym.make("GCGHallway-v0"), "hybrid", average_tau=0.01).policy
+    policy.train(True)  # nn.Module.train: every submodule, the frozen copies too
+    for mode in (True, False, True):
+        policy.set_training_mode(mode)
+        assert policy.training is mode
+        assert all(m.training is mode for m in policy.model.modules())
+        for frozen in (policy.model_target, policy.model_average):
+            assert not any(m.training for m in frozen.modules())
+
+
 def test_averaged_weights_follow_the_running_mean_and_plan_deterministic_predictions(tmp_path):
     env = gym.make("GCGHallway-v0")
     model = tiny(env, average_tau=0.25, learning_starts=20)
