@@ -127,6 +127,7 @@ def run_seed(
             else {"hold": args.hold}
         ),
         average_tau=args.average_tau,
+        augment_shift=args.augment_shift,
         seed=seed,
         device="cpu",
     )
@@ -206,6 +207,12 @@ def main(argv: list[str] | None = None, make_callback: CallbackFactory = Distanc
         type=float,
         default=0.0,
         help="evaluate with a running average of the weights (GCG's average_tau; 0: online)",
+    )
+    parser.add_argument(
+        "--augment-shift",
+        type=int,
+        default=0,
+        help="shift training images by up to this many pixels (GCG's augment_shift; 0: off)",
     )
     parser.add_argument("--planner", default="random_shooting", choices=["random_shooting", "cem"])
     parser.add_argument("--hold", type=int, default=1, help="random shooting: steps per action")

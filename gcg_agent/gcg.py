@@ -10,10 +10,12 @@ import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
+from stable_baselines3.common.preprocessing import is_image_space, is_image_space_channels_first
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import polyak_update
 from torch.nn import functional
 
+from gcg_agent.augmentation import random_shift
 from gcg_agent.buffers import SequenceReplayBuffer, SequenceSamples
 from gcg_agent.policies import CnnPolicy, GCGPolicy, MlpPolicy
 from gcg_agent.uncertainty import GCGEnsemble
@@ -98,6 +100,10 @@ class GCG(OffPolicyAlgorithm):
         the average moves ``max(average_tau, 1 / n)`` of the way to the online weights (the plain
         mean of the first 1 / tau steps, then an exponential average over about 1 / tau steps).
         0 (default, the paper): deterministic predictions use the online weights.
+    :param augment_shift: training images are shifted by up to this many pixels in each
+        direction, each window by its own random draw, edges repeated (DrQ's random shift,
+        :func:`~gcg_agent.augmentation.random_shift`); needs image observations. Planning sees
+        the observation unshifted. 0 (default, the paper): no augmentation.
     :param exploration_schedule: ``[(env_step, value), ...]``: the Gaussian noise std on
         continuous actions (default 0.25 -> 0.05 -> 0.005 at steps 0, 25k, 50k) or the
         epsilon of epsilon-greedy on discrete actions (default 1.0 -> 0.1 -> 0.01). A function of
@@ -158,6 +164,7 @@ class GCG(OffPolicyAlgorithm):
         target_num_samples: int = 128,
         max_grad_norm: float = 10.0,
         average_tau: float = 0.0,
+        augment_shift: int = 0,
         exploration_schedule: list[tuple[int, float]] | None = None,
         collision_key: str = "collision",
         value_weight: float = 1.0,
@@ -201,6 +208,16 @@ class GCG(OffPolicyAlgorithm):
                 "(0: no averaged weights)"
             )
         self.average_tau = float(average_tau)
+        if (
+            isinstance(augment_shift, bool)
+            or not isinstance(augment_shift, (int, np.integer))
+            or augment_shift < 0
+        ):
+            raise ValueError(
+                f"augment_shift = {augment_shift!r} is not allowed: must be an integer >= 0 "
+                "(pixels; 0: no augmentation)"
+            )
+        self.augment_shift = int(augment_shift)
         self._check_uncertainty(ensemble_size, dropout, mc_samples, risk_lambda, risk_const)
         if (ensemble_size > 1 or dropout or risk_lambda or risk_const or speed_cost) and (
             self.objective != "collision" or self.bootstrap
@@ -279,6 +296,11 @@ class GCG(OffPolicyAlgorithm):
             "speed_cost": self.speed_cost,
             **self.policy_kwargs,
         }
+        if self.augment_shift and not is_image_space(self.observation_space, check_channels=False):
+            raise ValueError(
+                f"augment_shift = {self.augment_shift} shifts images, but the observation space "
+                f"is {self.observation_space}: use augment_shift=0 for vector observations"
+            )
         super()._setup_model()
         self.policy.reseed(0 if self.seed is None else self.seed)
         discrete = isinstance(self.action_space, spaces.Discrete)
@@ -484,7 +506,20 @@ class GCG(OffPolicyAlgorithm):
             "train/collision_accuracy": (accuracy / data.masks.sum().clamp_min(1)).item(),
         }
 
+    def _augmented(self, data: SequenceSamples) -> SequenceSamples:
+        """The windows with their images randomly shifted (``augment_shift``; 0: unchanged)."""
+        if not self.augment_shift:
+            return data
+        channels_last = not is_image_space_channels_first(self.observation_space)
+        shifted = {
+            name: random_shift(getattr(data, name), self.augment_shift, channels_last)
+            for name in ("observations", "bootstrap_observations")
+            if getattr(data, name) is not None and (name == "observations" or self.bootstrap)
+        }
+        return data._replace(**shifted)
+
     def _loss(self, data: SequenceSamples) -> tuple[th.Tensor, dict[str, float]]:
+        data = self._augmented(data)
         if isinstance(self.policy.model, GCGEnsemble):
             return self._ensemble_loss(data)
         y_hat, b_hat = self.policy.evaluate(data.observations, data.actions)

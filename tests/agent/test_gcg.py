@@ -226,6 +226,8 @@ def test_nan_loss_stops_with_a_clear_error_and_keeps_the_weights(tmp_path, monke
         ({"exploration_schedule": [(10, 1.0), (5, 0.1)]}, "strictly increasing"),
         ({"average_tau": 1.5}, "average_tau = 1.5 is not allowed: must be a number in [0, 1]"),
         ({"average_tau": "0.1"}, "average_tau = '0.1' is not allowed"),
+        ({"augment_shift": -2}, "augment_shift = -2 is not allowed: must be an integer >= 0"),
+        ({"augment_shift": 1.5}, "augment_shift = 1.5 is not allowed"),
     ],
 )
 def test_bad_arguments_are_clear_errors(kwargs, fragment):
@@ -369,3 +371,39 @@ def test_averaged_weights_follow_the_running_mean_and_plan_deterministic_predict
     with th.no_grad():
         state = policy.encode(obs_tensor)
         th.testing.assert_close(policy.score_sequences(state, candidates), scores["online"])
+
+
+def test_augment_shift_trains_on_shifted_windows_and_needs_images():
+    env = gym.make("GCGHallway-v0")
+    model = tiny(env, augment_shift=2, learning_starts=30)
+    sampled, trained = [], []
+    real_sample, real_evaluate = model.replay_buffer.sample, model.policy.evaluate
+
+    def recording_sample(*args, **kwargs):
+        data = real_sample(*args, **kwargs)
+        sampled.append(data.observations.clone())
+        return data
+
+    def recording_evaluate(obs, actions, model=None):
+        trained.append(obs.clone())
+        return real_evaluate(obs, actions, model)
+
+    model.replay_buffer.sample, model.policy.evaluate = recording_sample, recording_evaluate
+    model.learn(40)
+    assert len(sampled) == len(trained) == model._n_updates > 0
+    moved = 0
+    for before, after in zip(sampled, trained, strict=True):  # (B, 4, 36, 64) channel-first
+        for image, shifted in zip(before, after, strict=True):
+            crops = [
+                th.nn.functional.pad(image[None].float(), (2, 2, 2, 2), mode="replicate")[
+                    0, :, 2 + dy : 2 + dy + 36, 2 + dx : 2 + dx + 64
+                ]
+                for dy in range(-2, 3)
+                for dx in range(-2, 3)
+            ]
+            assert any(th.equal(shifted.float(), crop) for crop in crops)
+            moved += not th.equal(shifted, image)
+    assert moved > 0
+    depth = gym.make("GCGHallway-v0", config={"observation": {"type": "depth"}})
+    with pytest.raises(ValueError, match="augment_shift = 1 shifts images, but the observation"):
+        GCG("MlpPolicy", depth, augment_shift=1, **TINY)
