@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -50,25 +51,22 @@ def planner_of(variant: str, model: GCG) -> Any:
     raise ValueError(f"variant {variant!r}: name must be random_shooting, hold or cem")
 
 
-def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("model", type=Path)
-    parser.add_argument("--env", default="GCGHallway-v0")
-    parser.add_argument("--variants", nargs="+", default=["random_shooting:256"])
-    parser.add_argument("--episodes", type=int, default=10)
-    parser.add_argument("--eval-seed", type=int, default=10_000, help="episode i: seed + i")
-    parser.add_argument("--threads", type=int, default=1)
-    parser.add_argument("--json", type=Path, help="also write the rows here")
-    args = parser.parse_args(argv)
-    th.set_num_threads(args.threads)
-    model = GCG.load(args.model, device="cpu")
-    envs = [gym.make(args.env) for _ in range(args.episodes)]  # the episodes side by side
+def evaluate_rows(
+    model: GCG,
+    envs: list[gym.Env],
+    variants: list[str],
+    configure: Callable[[str], None],
+    seed: int,
+) -> list[dict[str, Any]]:
+    """One row per variant: ``configure(variant)`` sets up ``model``'s planning, then one episode
+    per env runs side by side (episode i from ``reset(seed=seed + i)``), the same episodes for
+    every variant. Prints each row as it is done."""
     rows = []
-    for variant in args.variants:
-        model.policy.planner = planner_of(variant, model)
+    for variant in variants:
+        configure(variant)
         start = time.perf_counter()
         distances = evaluate_distance_batched(
-            envs, lambda obs: model.predict(obs, deterministic=True)[0], args.eval_seed
+            envs, lambda obs: model.predict(obs, deterministic=True)[0], seed
         )
         rows.append(
             {
@@ -79,9 +77,41 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
             }
         )
         print(f"{variant:22s} {np.mean(distances):6.1f} m  {np.round(distances).tolist()}")
+    return rows
+
+
+def run(
+    argv: list[str] | None,
+    description: str,
+    default_variant: str,
+    configurer: Callable[[GCG], Callable[[str], None]],
+) -> list[dict[str, Any]]:
+    """The command line of the fixed-weights ablations: parse ``argv``, load the model, give
+    ``configurer(model)`` each variant and evaluate (:func:`evaluate_rows`); ``--json`` writes
+    the rows."""
+    parser = argparse.ArgumentParser(description=description)
+    parser.add_argument("model", type=Path)
+    parser.add_argument("--env", default="GCGHallway-v0")
+    parser.add_argument("--variants", nargs="+", default=[default_variant])
+    parser.add_argument("--episodes", type=int, default=10)
+    parser.add_argument("--eval-seed", type=int, default=10_000, help="episode i: seed + i")
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--json", type=Path, help="also write the rows here")
+    args = parser.parse_args(argv)
+    th.set_num_threads(args.threads)
+    model = GCG.load(args.model, device="cpu")
+    envs = [gym.make(args.env) for _ in range(args.episodes)]  # the episodes side by side
+    rows = evaluate_rows(model, envs, args.variants, configurer(model), args.eval_seed)
     if args.json:
         args.json.write_text(json.dumps({"model": str(args.model), "rows": rows}, indent=1))
     return rows
+
+
+def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
+    def configurer(model: GCG) -> Callable[[str], None]:
+        return lambda variant: setattr(model.policy, "planner", planner_of(variant, model))
+
+    return run(argv, __doc__.split("\n\n")[0], "random_shooting:256", configurer)
 
 
 if __name__ == "__main__":

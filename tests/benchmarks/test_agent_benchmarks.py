@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 
 import pytest
+import torch as th
 
 from benchmarks import ensemble_latency, learn_gcg, planner_latency
 
@@ -141,3 +142,45 @@ def test_average_ablation_evaluates_each_average_beside_the_online_weights(tmp_p
         average_ablation.AveragedDistanceEval("GCGHallway-v0", 60, 1, 0, taus=(0.0,))
     with pytest.raises(ValueError, match="run it without --average-tau"):
         average_ablation.main(f"--average-tau 0.1 --seeds 0 --steps 10 --out {tmp_path}".split())
+
+
+def test_planner_probes_select_score_and_run(tmp_path):
+    from gymnasium import spaces
+
+    from benchmarks import planner_probes
+    from gcg_agent import GCG
+
+    box = spaces.Box(-1.0, 1.0, (1,))
+    gen = th.Generator().manual_seed(0)
+
+    def spiky(c):  # a narrow spike of 1 at 0.5, a broad bump of 0.8 at -0.5
+        x = c[..., 0]
+        spike = (1 - (x - 0.5).abs() / 0.1).clamp_min(0)
+        return (spike + 0.8 * (1 - (x + 0.5).abs() / 0.5).clamp_min(0)).mean(dim=-1)
+
+    cpu = th.device("cpu")
+    plain, _ = planner_probes.ProbePlanner(box, 4, 256, 4, sobol=True).plan(spiky, 1, gen, cpu)
+    robust = planner_probes.ProbePlanner(box, 4, 256, 4, sobol=True, robust=0.3)
+    best, _ = robust.plan(spiky, 1, gen, cpu)
+    assert abs(plain[0, 0, 0] - 0.5) < 0.02  # Sobol covers [-1, 1] densely: on the spike
+    assert abs(best[0, 0, 0] + 0.5) < 0.02  # worst-of-three prefers the broad bump
+    top, _ = planner_probes.ProbePlanner(box, 4, 64, 4, topk=64).plan(spiky, 1, gen, cpu)
+    assert top.abs().max() < 0.3  # the mean of all 64 uniform sequences
+    model = GCG("CnnPolicy", "GCGHallway-v0", num_samples=8, learning_starts=10, seed=0)
+    model.learn(30)
+    model.save(tmp_path / "m")
+    policy, obs = model.policy, th.zeros((1, 4, 36, 64), dtype=th.uint8)
+    state, seqs = policy.encode(obs), th.rand((1, 5, 16, 1)) * 2 - 1
+    first = planner_probes.objective_score(model, "first8")(state, seqs)
+    th.testing.assert_close(first, policy.score_sequences(state, seqs[:, :, :8]))
+    assert planner_probes.objective_score(model, "disc1.0")(state, seqs).shape == (1, 5)
+    with pytest.raises(ValueError, match="obj='max': must be firstP, discG or last"):
+        planner_probes.objective_score(model, "max")
+    with pytest.raises(ValueError, match=r"unknown keys \['kk'\]"):
+        planner_probes.configurer(model)("kk=3")
+    rows = planner_probes.main(
+        [str(tmp_path / "m.zip"), "--variants", "base", "obj=first4,k=16", "robust=0.2,k=16",
+         "--episodes", "1"]
+    )  # fmt: skip
+    assert [r["variant"] for r in rows] == ["base", "obj=first4,k=16", "robust=0.2,k=16"]
+    assert all(r["mean_distance"] > 0 for r in rows)
