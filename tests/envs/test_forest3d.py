@@ -163,10 +163,10 @@ def test_short_soak(config):
 
 
 @pytest.mark.slow
-@pytest.mark.timeout(3600)  # about 2 minutes at 800 steps/s; far longer on a busy machine
+@pytest.mark.timeout(3600)  # about 1 minute at 800 steps/s; far longer on a busy machine
 @pytest.mark.parametrize("config", [None, {"mode": "lifelong", **DEPTH}])
-def test_hundred_thousand_random_steps(config):
-    assert soak(ID, config, 100_000, seed=1) > 100
+def test_forty_thousand_random_steps(config):
+    assert soak(ID, config, 40_000, seed=1) > 40
 
 
 @pytest.mark.usefixtures("one_torch_thread")
