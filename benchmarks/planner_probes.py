@@ -104,9 +104,7 @@ def objective_score(model: GCG, name: str) -> Callable[..., th.Tensor]:
     def weighted(state: Any, candidates: th.Tensor, net: Any = None, scales: Any = None) -> Any:
         net = policy.model if net is None else net
         batch, k = candidates.shape[:2]
-        h0, c0 = state if batch == 1 else (s.repeat_interleave(k, dim=0) for s in state)
-        flat = candidates.reshape(batch * k, *candidates.shape[2:])
-        p = th.sigmoid(net.rollout(h0, c0, flat, values=False)[0])  # (B K, H)
+        p = th.sigmoid(policy.rollout_candidates(state, candidates, net, values=False)[0])
         if name == "last":
             return -p[:, -1].reshape(batch, k)
         weights = float(name[4:]) ** th.arange(p.shape[1], dtype=p.dtype)

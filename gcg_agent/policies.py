@@ -424,6 +424,20 @@ class GCGPolicy(BasePolicy):
         )
         return self.model.dropout_scales(self.mc_samples, generator, self.device)
 
+    def rollout_candidates(
+        self,
+        state: tuple[th.Tensor, th.Tensor],
+        candidates: th.Tensor,
+        model: GCGModel,
+        values: bool,
+    ) -> tuple[th.Tensor, th.Tensor | None]:
+        """``model.rollout`` of candidates (B, K, H, A) from encodings (B, U): y_hat and b_hat
+        (None unless ``values``), each (B K, H), rows ordered observation-major."""
+        batch, k = candidates.shape[:2]
+        h0, c0 = state if batch == 1 else (s.repeat_interleave(k, dim=0) for s in state)
+        flat = candidates.reshape(batch * k, *candidates.shape[2:])
+        return model.rollout(h0, c0, flat, values=values)
+
     def score_sequences(
         self,
         state: tuple[th.Tensor, th.Tensor],
@@ -441,9 +455,9 @@ class GCGPolicy(BasePolicy):
             return -risk.sum(dim=-1)
         assert isinstance(model, GCGModel)
         batch, k = candidates.shape[:2]
-        h0, c0 = state if batch == 1 else (s.repeat_interleave(k, dim=0) for s in state)
-        flat = candidates.reshape(batch * k, *candidates.shape[2:])
-        y_hat, b_hat = model.rollout(h0, c0, flat, values=self.objective != "collision")
+        y_hat, b_hat = self.rollout_candidates(
+            state, candidates, model, values=self.objective != "collision"
+        )
         if self.objective == "value":
             score = b_hat[:, -1]
         else:
