@@ -561,7 +561,7 @@ class GCG(OffPolicyAlgorithm):
                 )
             self.policy.optimizer.zero_grad()
             loss.backward()
-            norm = th.nn.utils.clip_grad_norm_(self.policy.model.parameters(), self.max_grad_norm)
+            norm = th.nn.utils.clip_grad_norm_(self.policy.online_parameters, self.max_grad_norm)
             if not th.isfinite(norm):
                 self.policy.optimizer.zero_grad()
                 raise FloatingPointError(
@@ -578,12 +578,11 @@ class GCG(OffPolicyAlgorithm):
 
     def _update_average(self, n_updates: int) -> None:
         """Move the averaged weights ``max(average_tau, 1 / n_updates)`` towards the online ones."""
-        average = self.policy.model_average
-        if average is None:
+        if self.policy.model_average is None:
             return
         tau = max(self.average_tau, 1.0 / n_updates)
         with th.no_grad():  # one kernel over every tensor: about 6x faster than polyak_update
-            th._foreach_lerp_(list(average.parameters()), list(self.policy.model.parameters()), tau)
+            th._foreach_lerp_(self.policy.average_parameters, self.policy.online_parameters, tau)
 
     def _setup_learn(
         self,

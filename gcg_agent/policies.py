@@ -316,6 +316,21 @@ class GCGPolicy(BasePolicy):
             # CPU (fused CPU Adam needs torch 2.4; before it, one kernel per op for all tensors).
             kwargs["fused" if _TORCH_VERSION >= (2, 4) else "foreach"] = True
         self.optimizer = self.optimizer_class(self.model.parameters(), lr=lr_schedule(1), **kwargs)
+        # Listed once: SB3 switches the mode three times per env step and every gradient step
+        # walks the tensors twice (clipping, the average); walking the module tree for these
+        # took about 0.4 ms per env step (1%) on a 2-core CPU. The modules and tensors never
+        # change afterwards: loading weights copies into them.
+        self._online_modules = list(self.model.modules())
+        self._custom_train = any(type(m).train is not nn.Module.train for m in self._online_modules)
+        self.online_parameters: list[nn.Parameter] = list(self.model.parameters())
+        self.average_parameters: list[nn.Parameter] = (
+            [] if self.model_average is None else list(self.model_average.parameters())
+        )
+
+    @property
+    def device(self) -> th.device:
+        """The device of the online model's weights (SB3's property walks the module tree)."""
+        return self.online_parameters[0].device
 
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
@@ -551,9 +566,14 @@ class GCGPolicy(BasePolicy):
     def set_training_mode(self, mode: bool) -> None:
         """Put the online model in training (dropout on) or evaluation mode. The target and the
         average always stay in evaluation mode; only the online model's modules are visited,
-        which SB3 calls twice per env step."""
+        which SB3 calls three times per env step. The flags are set on the listed modules directly
+        unless one of them overrides ``train``."""
         self.training = mode
-        self.model.train(mode)
+        if self._custom_train:
+            self.model.train(mode)
+        else:
+            for module in self._online_modules:
+                module.training = mode
         for frozen in (self.model_target, self.model_average):
             if frozen is not None and frozen.training:  # e.g. after nn.Module.train()
                 frozen.train(False)

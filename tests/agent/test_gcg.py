@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import re
+from typing import ClassVar
 
 import gymnasium as gym
 import numpy as np
@@ -12,6 +13,7 @@ from stable_baselines3.common.callbacks import CheckpointCallback, EvalCallback
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.evaluation import evaluate_policy
 from stable_baselines3.common.logger import configure
+from stable_baselines3.common.torch_layers import NatureCNN
 from stable_baselines3.common.vec_env import VecTransposeImage
 
 import gcg_envs  # noqa: F401
@@ -315,6 +317,42 @@ def test_training_mode_switches_the_online_model_and_keeps_target_and_average_in
         assert all(m.training is mode for m in policy.model.modules())
         for frozen in (policy.model_target, policy.model_average):
             assert not any(m.training for m in frozen.modules())
+
+
+class _CountingCNN(NatureCNN):
+    """A features extractor whose ``train`` override must still run."""
+
+    calls: ClassVar[list[bool]] = []
+
+    def train(self, mode: bool = True) -> _CountingCNN:
+        _CountingCNN.calls.append(mode)
+        return super().train(mode)
+
+
+def test_training_mode_calls_train_overrides_of_custom_modules():
+    _CountingCNN.calls.clear()
+    policy_kwargs = {"features_extractor_class": _CountingCNN}
+    policy = tiny(gym.make("GCGHallway-v0"), policy_kwargs=policy_kwargs).policy
+    _CountingCNN.calls.clear()
+    policy.set_training_mode(True)
+    policy.set_training_mode(False)
+    assert _CountingCNN.calls == [True, False]
+    assert not any(m.training for m in policy.model.modules())
+
+
+def test_listed_parameters_stay_the_model_tensors_after_load(tmp_path):
+    env = gym.make("GCGHallway-v0")
+    tiny(env, average_tau=0.25, learning_starts=20).learn(40).save(tmp_path / "m")
+    model = GCG.load(tmp_path / "m", env=env)
+    policy = model.policy
+    assert [id(p) for p in policy.online_parameters] == [id(p) for p in policy.model.parameters()]
+    average = [id(p) for p in policy.model_average.parameters()]
+    assert [id(p) for p in policy.average_parameters] == average
+    assert policy.device == th.device("cpu")
+    before = [p.detach().clone() for p in policy.model_average.parameters()]
+    model.learn(20, reset_num_timesteps=False)  # the average moves towards the trained weights
+    after = list(policy.model_average.parameters())
+    assert any(not th.equal(b, a) for b, a in zip(before, after, strict=True))
 
 
 def test_averaged_weights_follow_the_running_mean_and_plan_deterministic_predictions(tmp_path):
