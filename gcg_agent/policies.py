@@ -317,9 +317,9 @@ class GCGPolicy(BasePolicy):
             kwargs["fused" if _TORCH_VERSION >= (2, 4) else "foreach"] = True
         self.optimizer = self.optimizer_class(self.model.parameters(), lr=lr_schedule(1), **kwargs)
         # Listed once: SB3 switches the mode three times per env step and every gradient step
-        # walks the tensors twice (clipping, the average); walking the module tree for these
-        # took about 0.4 ms per env step (1%) on a 2-core CPU. The modules and tensors never
-        # change afterwards: loading weights copies into them.
+        # walks the tensors twice (clipping, the average); listing them once made a training
+        # env step 9% faster on a 2-core CPU (docs/benchmarks.md). The modules and tensors
+        # never change afterwards: loading weights copies into them.
         self._online_modules = list(self.model.modules())
         self._custom_train = any(type(m).train is not nn.Module.train for m in self._online_modules)
         self.online_parameters: list[nn.Parameter] = list(self.model.parameters())
