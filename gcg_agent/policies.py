@@ -413,17 +413,13 @@ class GCGPolicy(BasePolicy):
         ensemble's dropout scales."""
         model = self.model if model is None else model
         batch, k = candidates.shape[:2]
-        flat = candidates.reshape(batch * k, *candidates.shape[2:])
-        h0, c0 = state
         if isinstance(model, GCGEnsemble):
             assert scales is not None
-            if batch > 1:
-                h0, c0 = (s.repeat_interleave(k, dim=1) for s in state)
+            h0, c0 = state if batch == 1 else (s.repeat_interleave(k, dim=1) for s in state)
+            flat = candidates.reshape(batch * k, *candidates.shape[2:])
             logits = model.rollout_logits(h0, c0, flat, scales).flatten(0, 1)
         else:
-            if batch > 1:
-                h0, c0 = (s.repeat_interleave(k, dim=0) for s in state)
-            logits = model.rollout(h0, c0, flat, values=False)[0][None]
+            logits = self.rollout_candidates(state, candidates, model, values=False)[0][None]
         found = risk_estimates(logits, self.risk_lambda, self.risk_const)
         return {key: value.reshape(batch, k, -1) for key, value in found.items()}
 
