@@ -126,6 +126,7 @@ def run_seed(
             if args.planner == "cem"
             else {"hold": args.hold}
         ),
+        replan_interval=args.replan_interval,
         average_tau=args.average_tau,
         augment_shift=args.augment_shift,
         seed=seed,
@@ -216,6 +217,12 @@ def main(argv: list[str] | None = None, make_callback: CallbackFactory = Distanc
     )
     parser.add_argument("--planner", default="random_shooting", choices=["random_shooting", "cem"])
     parser.add_argument("--hold", type=int, default=1, help="random shooting: steps per action")
+    parser.add_argument(
+        "--replan-interval",
+        type=int,
+        default=1,
+        help="env steps between plans while training (GCG's replan_interval; 1: every step)",
+    )
     parser.add_argument(
         "--eval-hold",
         type=int,

@@ -80,6 +80,11 @@ class GCG(OffPolicyAlgorithm):
     :param planner: ``"random_shooting"`` (paper) or ``"cem"``.
     :param planner_kwargs: random shooting: ``hold`` (1: steps each sampled action is held);
         CEM: ``iterations`` (3), ``elites`` (64), ``init_std`` (0.5), ``smoothing`` (0.1).
+    :param replan_interval: env steps between plans while collecting data, in [1, H]. 1
+        (default, the paper's MPC): replan at every step and execute the first action. n > 1:
+        execute the first n actions of each plan, each with its own exploration noise, and
+        replan early for an env whose episode ended (with ``hold=n`` those n actions are one
+        held action, and data collection plans n times less often). ``predict`` always replans.
     :param objective: override the preset's planning objective (``"collision"``, ``"value"``,
         ``"hybrid"``).
     :param bootstrap: override whether b-hat is trained to a bootstrapped double-Q target.
@@ -151,6 +156,7 @@ class GCG(OffPolicyAlgorithm):
         num_samples: int = 4096,
         planner: str = "random_shooting",
         planner_kwargs: dict[str, Any] | None = None,
+        replan_interval: int = 1,
         objective: str | None = None,
         bootstrap: bool | None = None,
         learning_rate: float | Schedule = 1e-4,
@@ -202,6 +208,19 @@ class GCG(OffPolicyAlgorithm):
         ):
             if not isinstance(value, (int, np.integer)) or value < low:
                 raise ValueError(f"{name} = {value!r} is not allowed: must be an integer >= {low}")
+        if (
+            isinstance(replan_interval, bool)
+            or not isinstance(replan_interval, (int, np.integer))
+            or not 1 <= replan_interval <= self.horizon
+        ):
+            raise ValueError(
+                f"replan_interval = {replan_interval!r} is not allowed: must be an integer in "
+                f"[1, horizon = {self.horizon}]"
+            )
+        self.replan_interval = int(replan_interval)
+        self._plan: np.ndarray | None = None  # (n_envs, H, A) plans being executed
+        self._plan_age = np.zeros(0, dtype=np.int64)  # actions of each plan executed so far
+        self._episode_ended = np.zeros(0, dtype=bool)  # per env, at the last stored step
         if not (isinstance(average_tau, (int, float)) and 0.0 <= average_tau <= 1.0):
             raise ValueError(
                 f"average_tau = {average_tau!r} is not allowed: must be a number in [0, 1] "
@@ -423,11 +442,7 @@ class GCG(OffPolicyAlgorithm):
                 else unscaled
             )
             return unscaled, buffer_action
-        assert self._last_obs is not None
-        self.policy.set_training_mode(False)
-        obs, _ = self.policy.obs_to_tensor(self._last_obs)
-        best, _ = self.policy.plan(obs, deterministic=False)
-        first = best[:, 0].cpu().numpy()  # (n_envs, A) scaled / indices
+        first = self._planned_actions(n_envs)
         rate = self.exploration_rate
         if isinstance(self.action_space, spaces.Discrete):
             actions = first[:, 0].astype(np.int64)
@@ -436,6 +451,40 @@ class GCG(OffPolicyAlgorithm):
             return actions, actions
         scaled = np.clip(first + rate * np.random.standard_normal(first.shape), -1.0, 1.0)
         return self.policy.unscale_action(scaled), scaled
+
+    def _planned_actions(self, n_envs: int) -> np.ndarray:
+        """This step's action (n_envs, A) of each env's plan, scaled / indices: a new plan after
+        ``replan_interval`` executed actions, or at once where the env's episode just ended."""
+        if self._plan is None or len(self._plan) != n_envs:
+            due = np.ones(n_envs, dtype=bool)
+        else:
+            due = self._plan_age >= self.replan_interval
+            if len(self._episode_ended) == n_envs:
+                due |= self._episode_ended
+        if due.any():
+            assert self._last_obs is not None
+            self.policy.set_training_mode(False)
+            obs, _ = self.policy.obs_to_tensor(self._last_obs)
+            best = self.policy.plan(obs, deterministic=False)[0].cpu().numpy()
+            if self._plan is None or len(self._plan) != n_envs:
+                self._plan, self._plan_age = best, np.zeros(n_envs, dtype=np.int64)
+            else:
+                self._plan[due], self._plan_age[due] = best[due], 0
+        first = self._plan[np.arange(n_envs), self._plan_age]
+        self._plan_age += 1
+        return first
+
+    def _store_transition(
+        self,
+        replay_buffer: Any,
+        buffer_action: np.ndarray,
+        new_obs: np.ndarray | dict[str, np.ndarray],
+        reward: np.ndarray,
+        dones: np.ndarray,
+        infos: list[dict[str, Any]],
+    ) -> None:
+        super()._store_transition(replay_buffer, buffer_action, new_obs, reward, dones, infos)
+        self._episode_ended = np.array(dones, dtype=bool)
 
     def _on_step(self) -> None:
         """After each env step: exploration schedule, target network, logs."""
@@ -592,8 +641,10 @@ class GCG(OffPolicyAlgorithm):
         tb_log_name: str = "run",
         progress_bar: bool = False,
     ) -> tuple[int, Any]:
-        if (reset_num_timesteps or self._last_obs is None) and self.replay_buffer is not None:
-            self.replay_buffer.cut_episodes()  # SB3 resets the env: the running episodes end
+        if reset_num_timesteps or self._last_obs is None:
+            self._plan = None  # SB3 resets the env: the running plans end with the episodes
+            if self.replay_buffer is not None:
+                self.replay_buffer.cut_episodes()
         return super()._setup_learn(
             total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
         )
@@ -617,7 +668,13 @@ class GCG(OffPolicyAlgorithm):
         )
 
     def _excluded_save_params(self) -> list[str]:
-        return [*super()._excluded_save_params(), "exploration_schedule"]
+        return [
+            *super()._excluded_save_params(),
+            "exploration_schedule",
+            "_plan",
+            "_plan_age",
+            "_episode_ended",
+        ]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
         return ["policy", "policy.optimizer"], []

@@ -568,8 +568,8 @@ class GCGPolicy(BasePolicy):
         if self._custom_train:
             self.model.train(mode)
         else:
-            for module in self._online_modules:
-                module.training = mode
+            for module in self._online_modules:  # 10x faster than nn.Module.__setattr__
+                object.__setattr__(module, "training", mode)
         for frozen in (self.model_target, self.model_average):
             if frozen is not None and frozen.training:  # e.g. after nn.Module.train()
                 frozen.train(False)

@@ -230,6 +230,10 @@ def test_nan_loss_stops_with_a_clear_error_and_keeps_the_weights(tmp_path, monke
         ({"average_tau": "0.1"}, "average_tau = '0.1' is not allowed"),
         ({"augment_shift": -2}, "augment_shift = -2 is not allowed: must be an integer >= 0"),
         ({"augment_shift": 1.5}, "augment_shift = 1.5 is not allowed"),
+        ({"replan_interval": 0}, "replan_interval = 0 is not allowed: must be an integer in"),
+        ({"replan_interval": 17}, "[1, horizon = 16]"),
+        ({"replan_interval": True}, "replan_interval = True is not allowed"),
+        ({"replan_interval": 2.0}, "replan_interval = 2.0 is not allowed"),
     ],
 )
 def test_bad_arguments_are_clear_errors(kwargs, fragment):
@@ -445,3 +449,51 @@ def test_augment_shift_trains_on_shifted_windows_and_needs_images():
     depth = gym.make("GCGHallway-v0", config={"observation": {"type": "depth"}})
     with pytest.raises(ValueError, match="augment_shift = 1 shifts images, but the observation"):
         GCG("MlpPolicy", depth, augment_shift=1, **TINY)
+
+
+def test_replan_interval_executes_each_plan_for_that_many_steps(tmp_path):
+    """With replan_interval=3 and no exploration noise, data collection executes each plan's
+    first three actions in order, and replans at once after an episode ends."""
+    env = gym.make("GCGHallway-v0", max_episode_steps=25)
+    model = tiny(env, replan_interval=3, exploration_schedule=[(0, 0.0)])
+    plans: list[np.ndarray] = []
+    real_plan = model.policy.plan
+
+    def recording(obs, deterministic=True, warm_start=None):
+        best, state = real_plan(obs, deterministic, warm_start)
+        plans.append(best.numpy().copy())
+        return best, state
+
+    model.policy.plan = recording
+    stored: list[tuple[np.ndarray, bool]] = []
+    real_store = model._store_transition
+
+    def storing(replay_buffer, buffer_action, new_obs, reward, dones, infos):
+        stored.append((np.array(buffer_action[0]), bool(dones[0])))
+        real_store(replay_buffer, buffer_action, new_obs, reward, dones, infos)
+
+    model._store_transition = storing
+    model.learn(140)
+    starts = TINY["learning_starts"]
+    index, age, ended, fresh_after_end = -1, 3, stored[starts - 1][1], 0
+    for action, done in stored[starts:]:
+        if age >= 3 or ended:
+            fresh_after_end += ended and age < 3
+            index, age = index + 1, 0
+        np.testing.assert_array_equal(action, plans[index][0, age])
+        age, ended = age + 1, done
+    assert len(plans) == index + 1 < 50  # 100 planned steps
+    assert fresh_after_end > 0  # an episode ended mid-plan and the next step replanned
+    del model._store_transition  # the recording wrapper is not part of the model
+    model.save(tmp_path / "m")
+    loaded = GCG.load(tmp_path / "m", env=env, device="cpu")
+    assert loaded.replan_interval == 3 and loaded._plan is None  # plans are not saved
+
+
+def test_replan_interval_one_plans_at_every_step():
+    model = tiny(gym.make("GCGHallwayDiscrete-v0"))
+    calls = []
+    real_plan = model.policy.plan
+    model.policy.plan = lambda *a, **k: calls.append(1) or real_plan(*a, **k)
+    model.learn(60)
+    assert model.replan_interval == 1 and len(calls) == 60 - TINY["learning_starts"]
