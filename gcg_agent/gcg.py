@@ -466,7 +466,7 @@ class GCG(OffPolicyAlgorithm):
             self.policy.set_training_mode(False)
             obs, _ = self.policy.obs_to_tensor(self._last_obs)
             best = self.policy.plan(obs, deterministic=False)[0].cpu().numpy()
-            if self._plan is None or len(self._plan) != n_envs:
+            if due.all():  # the first plan, and every step with replan_interval=1
                 self._plan, self._plan_age = best, np.zeros(n_envs, dtype=np.int64)
             else:
                 self._plan[due], self._plan_age[due] = best[due], 0
