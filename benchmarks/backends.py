@@ -41,12 +41,30 @@ def _failure(task: RunTask, error: BaseException) -> dict[str, Any]:
     return {"name": task.name, "status": "failed", "error": text}
 
 
+def _worker_context() -> mp.context.BaseContext:
+    """A forkserver that imports torch, SB3, :mod:`gcg_agent` and ``torch._dynamo`` (which the
+    first torch optimizer of a process imports) once, and forks every worker from it. Those imports
+    take about 7 s of CPU in a fresh process on a 2-core Xeon. Spawned processes where there is no
+    forkserver (Windows).
+
+    The server starts at the first pool of this process and serves its later pools too. It has
+    run nothing but those imports, so a worker gets none of the parent's state, and
+    :func:`run_task` seeds and sets the torch threads itself (as SB3's ``SubprocVecEnv``, which
+    also uses a forkserver on Linux).
+    """
+    if "forkserver" not in mp.get_all_start_methods():
+        return mp.get_context("spawn")
+    context = mp.get_context("forkserver")
+    context.set_forkserver_preload(["benchmarks.runner", "gcg_agent", "torch._dynamo"])
+    return context
+
+
 def run_local(
     tasks: list[RunTask], workers: int, on_progress: ProgressFn, on_done: DoneFn, **_: Any
 ) -> list[dict[str, Any]]:
-    """Run ``tasks`` in a pool of ``workers`` spawned processes; a failed run is reported and the
-    others go on."""
-    context = mp.get_context("spawn")
+    """Run ``tasks`` in a pool of ``workers`` worker processes (see :func:`_worker_context`); a
+    failed run is reported and the others go on."""
+    context = _worker_context()
     outcomes: list[dict[str, Any]] = []
     with context.Manager() as manager, ProcessPoolExecutor(workers, mp_context=context) as pool:
         progress_queue = manager.Queue()

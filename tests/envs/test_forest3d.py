@@ -164,7 +164,13 @@ def test_short_soak(config):
 
 @pytest.mark.slow
 @pytest.mark.timeout(3600)  # about 1 minute at 800 steps/s; far longer on a busy machine
-@pytest.mark.parametrize("config", [None, {"mode": "lifelong", **DEPTH}])
+@pytest.mark.parametrize(
+    "config",
+    [  # seconds: rough time on a busy 2-core machine, only to order the suite
+        pytest.param(None, marks=pytest.mark.slow(seconds=100)),
+        pytest.param({"mode": "lifelong", **DEPTH}, marks=pytest.mark.slow(seconds=55)),
+    ],
+)
 def test_forty_thousand_random_steps(config):
     assert soak(ID, config, 40_000, seed=1) > 40
 

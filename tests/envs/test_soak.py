@@ -35,13 +35,16 @@ def soak(env_id: str, config: dict | None, steps: int, seed: int) -> tuple[int, 
     return episodes, collisions
 
 
-@pytest.mark.slow
-def test_one_million_random_steps():
-    episodes, collisions = soak("GCGHallway-v0", None, 1_000_000, seed=0)
-    assert episodes > 1000 and collisions > 1000
+# 10^6 steps in four runs of 250k, each from its own seed, so that pytest-xdist can run them on
+# different cores. ``seconds``: rough time on a busy 2-core machine, only to order the suite.
+@pytest.mark.slow(seconds=50)
+@pytest.mark.parametrize("seed", range(4))
+def test_one_million_random_steps_in_four_runs(seed):
+    episodes, collisions = soak("GCGHallway-v0", None, 250_000, seed=seed)
+    assert episodes > 250 and collisions > 250
 
 
-@pytest.mark.slow
+@pytest.mark.slow(seconds=25)
 @pytest.mark.parametrize(
     ("env_id", "config"),
     [
