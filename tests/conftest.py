@@ -9,11 +9,12 @@ os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
 
 
 def pytest_collection_modifyitems(config, items) -> None:
-    """The slow soak tests first, longest first (pytest-xdist hands out tests in this order).
+    """The slow soak tests first, longest first.
 
-    Each worker then starts on a soak and the short tests fill the gaps, instead of the longest
-    soak running alone at the end of the suite. ``@pytest.mark.slow(seconds=...)`` gives a soak's
-    rough duration, used for this order only.
+    pytest-xdist queues tests in this order, and with ``--dist worksteal`` (pyproject) an idle
+    worker takes queued tests, soaks included, from a busy one: so no soak of minutes starts near
+    the end of the suite while the other worker waits. ``@pytest.mark.slow(seconds=...)`` gives a
+    soak's rough duration, used for this order only.
     """
     items.sort(key=lambda item: -_expected_seconds(item))
 
