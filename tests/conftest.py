@@ -20,4 +20,5 @@ def pytest_collection_modifyitems(config, items) -> None:
 
 
 def _expected_seconds(item) -> float:
-    return max((mark.kwargs.get("seconds", 1.0) for mark in item.iter_markers("slow")), default=0.0)
+    marker = item.get_closest_marker("slow")
+    return 0.0 if marker is None else marker.kwargs.get("seconds", 1.0)

@@ -311,7 +311,6 @@ def test_short_soak(config):
     assert soak(ID, config, 1500, seed=0) > 5
 
 
-@pytest.mark.slow
 @pytest.mark.timeout(3600)  # about 1 minute at 800 steps/s; far longer on a busy machine
 @pytest.mark.parametrize(
     "config",
