@@ -102,11 +102,19 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--repeats", type=int, default=20)
     parser.add_argument("--threads", type=int, default=os.cpu_count())
     parser.add_argument("--env", default="GCGHallway-v0")
+    parser.add_argument(
+        "--fused-rows",
+        type=int,
+        help="score up to this many sequences with nn.LSTM's fused kernel, more with the "
+        "chunked cell loop (default: GCGModel.fused_rows; 0: always the loop)",
+    )
     parser.add_argument("--json", type=Path)
     args = parser.parse_args(argv)
     for name in ("num_samples", "horizon", "repeats", "threads"):
         if getattr(args, name) < 1:
             parser.error(f"--{name.replace('_', '-')} must be a positive integer")
+    if args.fused_rows is not None and args.fused_rows < 0:
+        parser.error(f"--fused-rows must be 0 or more, got {args.fused_rows}")
     th.set_num_threads(args.threads)
     env = gym.make(args.env)
     model = GCG(
@@ -114,6 +122,8 @@ def main(argv: list[str] | None = None) -> dict:
     )
     obs, _ = env.reset(seed=0)
     net = model.policy.model
+    if args.fused_rows is not None:
+        net.fused_rows = args.fused_rows
     plan_ms, plan_runs = best_ms(lambda: model.predict(obs, deterministic=True), args.repeats)
     obs_tensor = model.policy.obs_to_tensor(obs)[0][0]
     flops = plan_flops(net, args.num_samples, args.horizon, values=False)
@@ -130,6 +140,7 @@ def main(argv: list[str] | None = None) -> dict:
         "threads": args.threads,
         "num_samples": args.num_samples,
         "horizon": args.horizon,
+        "fused_rows": net.fused_rows,
         "plan_ms_median": plan_ms,
         "plan_ms_runs": plan_runs,
         "plan_gflop": flops / 1e9,

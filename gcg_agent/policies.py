@@ -85,6 +85,12 @@ class GCGModel(nn.Module):
         self.y_head = nn.Sequential(*y_layers)
         self.b_head = nn.Sequential(*create_mlp(rnn_units, 1, head_net_arch, activation_fn))
         self.rnn_units = rnn_units
+        #: :meth:`rollout` scores up to this many sequences with ``nn.LSTM``'s fused kernel and
+        #: more with its chunked cell loop. On a 2-core CPU, plans with the kernel take
+        #: 0.68-0.82x the loop's time at 128-384 rows, 0.84-0.87x at 512, 0.92-0.97x at
+        #: 768-1024, and at 4096 the kernel alone is slower than the loop's whole plan
+        #: (``docs/benchmarks.md``, "GCG planner latency").
+        self.fused_rows = 512
 
     def encode(self, features: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
         """Initial LSTM state (h0, c0), each (B, rnn_units), from extracted features (B, F)."""
@@ -99,19 +105,25 @@ class GCGModel(nn.Module):
         actions: th.Tensor,
         values: bool = True,
         chunk: int = 1024,
+        fused_rows: int | None = None,
     ) -> tuple[th.Tensor, th.Tensor | None]:
         """Inference-only :meth:`unroll` for planning, equal to it up to float rounding.
 
         Faster for thousands of sequences: it works through ``chunk`` sequences at a time so
         that the gates stay in cache, folds the input and recurrent matmuls of each step into
-        one, and evaluates the heads once over every step. ``h0``/``c0`` may be (1, U), shared
-        by every sequence (one observation), or (N, U). Skips b-hat when ``values`` is False.
+        one, and evaluates the heads once over every step. Up to ``fused_rows`` sequences
+        (default: :attr:`fused_rows`) go through ``nn.LSTM``'s fused kernel in one call
+        instead, which is faster for so few. ``h0``/``c0`` may be (1, U), shared by every
+        sequence (one observation), or (N, U). Skips b-hat when ``values`` is False.
         """
+        rnn, units = self.rnn, self.rnn_units
+        n, horizon = actions.shape[:2]
+        if n <= (self.fused_rows if fused_rows is None else fused_rows):
+            out = self._lstm_outputs(h0.expand(n, units), c0.expand(n, units), actions)
+            return self.y_head(out)[..., 0], self.b_head(out)[..., 0] if values else None
         if self.n_actions:
             actions = nn.functional.one_hot(actions[..., 0].long(), self.n_actions).float()
-        rnn, units = self.rnn, self.rnn_units
         weight, bias = fused_lstm_weights(rnn)  # one matmul of [x_t, h] per step
-        n, horizon = actions.shape[:2]
         width = rnn.input_size
         y_hat = th.empty((n, horizon), device=actions.device)
         b_hat = th.empty((n, horizon), device=actions.device) if values else None
@@ -140,10 +152,15 @@ class GCGModel(nn.Module):
         self, h0: th.Tensor, c0: th.Tensor, actions: th.Tensor
     ) -> tuple[th.Tensor, th.Tensor]:
         """Run the LSTM from (h0, c0) (N, U) over ``actions`` (N, H, A): y_hat, b_hat (N, H)."""
+        out = self._lstm_outputs(h0, c0, actions)
+        return self.y_head(out)[..., 0], self.b_head(out)[..., 0]
+
+    def _lstm_outputs(self, h0: th.Tensor, c0: th.Tensor, actions: th.Tensor) -> th.Tensor:
+        """``nn.LSTM``'s outputs (N, H, U) from (h0, c0) (N, U) over ``actions`` (N, H, A)."""
         if self.n_actions:
             actions = nn.functional.one_hot(actions[..., 0].long(), self.n_actions).float()
-        out, _ = self.rnn(self.action_net(actions), (h0[None], c0[None]))
-        return self.y_head(out)[..., 0], self.b_head(out)[..., 0]
+        out, _ = self.rnn(self.action_net(actions), (h0[None].contiguous(), c0[None].contiguous()))
+        return out
 
 
 class GCGPolicy(BasePolicy):

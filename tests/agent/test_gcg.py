@@ -245,9 +245,11 @@ def test_policy_class_is_exposed():
     assert GCG.policy_aliases["CnnPolicy"] is GCGPolicy
 
 
+@pytest.mark.parametrize("fused_rows", [0, 512], ids=["chunked-cells", "fused-lstm"])
 @pytest.mark.parametrize("env_id", ["GCGHallway-v0", "GCGHallwayDiscrete-v0"])
-def test_planning_rollout_equals_the_training_unroll(env_id):
-    """The chunked inference path gives the same outputs as nn.LSTM's unroll."""
+def test_planning_rollout_equals_the_training_unroll(env_id, fused_rows):
+    """Both inference paths (the chunked cell loop, and nn.LSTM's kernel for up to
+    ``fused_rows`` sequences) give the same outputs as nn.LSTM's unroll."""
     env = gym.make(env_id)
     net = tiny(env).policy.model
     th.manual_seed(0)
@@ -260,13 +262,13 @@ def test_planning_rollout_equals_the_training_unroll(env_id):
     with th.no_grad():
         y_ref, b_ref = net.unroll(h0.expand(300, 64), c0.expand(300, 64), actions)
     for chunk in (1024, 128, 7):
-        y, b = net.rollout(h0, c0, actions, chunk=chunk)
+        y, b = net.rollout(h0, c0, actions, chunk=chunk, fused_rows=fused_rows)
         th.testing.assert_close(y, y_ref, atol=1e-5, rtol=1e-5)
         th.testing.assert_close(b, b_ref, atol=1e-5, rtol=1e-5)
     hs, cs = th.randn(300, 64), th.randn(300, 64)
     with th.no_grad():
         y_ref, _ = net.unroll(hs, cs, actions)
-    y, b = net.rollout(hs, cs, actions, values=False, chunk=64)
+    y, b = net.rollout(hs, cs, actions, values=False, chunk=64, fused_rows=fused_rows)
     th.testing.assert_close(y, y_ref, atol=1e-5, rtol=1e-5)
     assert b is None
 

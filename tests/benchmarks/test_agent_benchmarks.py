@@ -31,8 +31,17 @@ def test_planner_latency_reports_ms_flops_and_peak(tmp_path, capsys):
     # 64 sequences x 4 steps x 2 x (action net 16 + 256 + LSTM 80 x 256 + head 64 x 32 + 32)
     expected = 2 * 64 * 4 * (16 + 256 + 80 * 256 + 64 * 32 + 32) / 1e9
     assert result["plan_gflop"] > expected  # plus the encoder
-    assert json.loads(out.read_text())["num_samples"] == 64
+    saved = json.loads(out.read_text())
+    assert saved["num_samples"] == 64 and saved["fused_rows"] == 512
     assert "| 64 | 4 |" in capsys.readouterr().out
+
+
+def test_planner_latency_can_time_the_chunked_loop_and_rejects_negative_rows(capsys):
+    args = ["--num-samples", "32", "--horizon", "2", "--repeats", "1", "--threads", "1"]
+    assert planner_latency.main([*args, "--fused-rows", "0"])["fused_rows"] == 0
+    with pytest.raises(SystemExit):
+        planner_latency.main([*args, "--fused-rows", "-1"])
+    assert "--fused-rows must be 0 or more, got -1" in capsys.readouterr().err
 
 
 def test_ensemble_latency_times_both_models_in_one_run(tmp_path, capsys):
