@@ -7,7 +7,8 @@ import json
 import pytest
 import torch as th
 
-from benchmarks import ensemble_latency, learn_gcg, planner_latency
+from benchmarks import ensemble_latency, learn_gcg, planner_latency, rollout_paths
+from gcg_agent.policies import GCGModel
 
 
 def test_planner_latency_reports_ms_flops_and_peak(tmp_path, capsys):
@@ -42,6 +43,28 @@ def test_planner_latency_can_time_the_chunked_loop_and_rejects_negative_rows(cap
     with pytest.raises(SystemExit):
         planner_latency.main([*args, "--fused-rows", "-1"])
     assert "--fused-rows must be 0 or more, got -1" in capsys.readouterr().err
+
+
+def test_rollout_paths_times_each_path_per_k(tmp_path, capsys, monkeypatch):
+    kernel_calls = []
+    unpatched = GCGModel._lstm_outputs
+
+    def counted(self, *args):
+        kernel_calls.append(args[2].shape[0])
+        return unpatched(self, *args)
+
+    monkeypatch.setattr(GCGModel, "_lstm_outputs", counted)
+    out = tmp_path / "paths.json"
+    result = rollout_paths.main(
+        f"--num-samples 16 40 --horizon 4 --repeats 2 --threads 1 --json {out}".split()
+    )
+    assert [row["num_samples"] for row in result["rows"]] == [16, 40]
+    for row in result["rows"]:
+        assert len(row["runs_ms"]["loop"]) == len(row["runs_ms"]["fused"]) == 2
+    # Only the fused-kernel plans (2 warm-up + 2 timed per K) call nn.LSTM.
+    assert kernel_calls == [16] * 4 + [40] * 4
+    assert json.loads(out.read_text())["repeats"] == 2
+    assert "| 40 |" in capsys.readouterr().out
 
 
 def test_ensemble_latency_times_both_models_in_one_run(tmp_path, capsys):
