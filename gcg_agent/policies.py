@@ -87,9 +87,8 @@ class GCGModel(nn.Module):
         self.rnn_units = rnn_units
         #: :meth:`rollout` scores up to this many sequences with ``nn.LSTM``'s fused kernel and
         #: more with its chunked cell loop. On a 2-core CPU, plans with the kernel take
-        #: 0.68-0.82x the loop's time at 128-384 rows, 0.84-0.87x at 512, 0.92-0.97x at
-        #: 768-1024, and at 4096 the kernel alone is slower than the loop's whole plan
-        #: (``docs/benchmarks.md``, "GCG planner latency").
+        #: 0.68-0.87x the loop's time at 128-512 rows, 0.79-0.96x at 768, 0.92-0.97x at 1024
+        #: and 1.24x at 4096 (``python -m benchmarks.rollout_paths``; ``docs/benchmarks.md``).
         self.fused_rows = 512
 
     def encode(self, features: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
