@@ -22,7 +22,7 @@ import gymnasium as gym
 import torch as th
 
 import gcg_envs
-from benchmarks.planner_latency import best_ms, machine, print_header
+from benchmarks.planner_latency import best_ms, machine, print_header, require_positive
 from gcg_agent import GCG
 
 
@@ -37,9 +37,9 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--threads", type=int, default=os.cpu_count())
     parser.add_argument("--json", type=Path)
     args = parser.parse_args(argv)
-    for name in ("num_samples", "horizon", "members", "mc_samples", "repeats", "threads"):
-        if getattr(args, name) < 1:
-            parser.error(f"--{name.replace('_', '-')} must be a positive integer")
+    require_positive(
+        parser, args, ("num_samples", "horizon", "members", "mc_samples", "repeats", "threads")
+    )
     th.set_num_threads(args.threads)
     env = gym.make("GCGHallway-v0")
     obs, _ = env.reset(seed=0)

@@ -95,6 +95,15 @@ def print_header(benchmark: str, threads: int, argv: list[str] | None) -> None:
     print(f"# command: python -m benchmarks.{benchmark} {' '.join(argv or [])}".rstrip())
 
 
+def require_positive(
+    parser: argparse.ArgumentParser, args: argparse.Namespace, names: tuple[str, ...]
+) -> None:
+    """Exit through ``parser.error`` naming the first of the integer options ``names`` below 1."""
+    for name in names:
+        if getattr(args, name) < 1:
+            parser.error(f"--{name.replace('_', '-')} must be a positive integer")
+
+
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--num-samples", type=int, default=4096)
@@ -110,9 +119,7 @@ def main(argv: list[str] | None = None) -> dict:
     )
     parser.add_argument("--json", type=Path)
     args = parser.parse_args(argv)
-    for name in ("num_samples", "horizon", "repeats", "threads"):
-        if getattr(args, name) < 1:
-            parser.error(f"--{name.replace('_', '-')} must be a positive integer")
+    require_positive(parser, args, ("num_samples", "horizon", "repeats", "threads"))
     if args.fused_rows is not None and args.fused_rows < 0:
         parser.error(f"--fused-rows must be 0 or more, got {args.fused_rows}")
     th.set_num_threads(args.threads)

@@ -26,7 +26,7 @@ import gymnasium as gym
 import torch as th
 
 import gcg_envs
-from benchmarks.planner_latency import machine, print_header
+from benchmarks.planner_latency import machine, print_header, require_positive
 from gcg_agent import GCG
 
 
@@ -56,9 +56,7 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--threads", type=int, default=os.cpu_count())
     parser.add_argument("--json", type=Path)
     args = parser.parse_args(argv)
-    for name in ("horizon", "repeats", "threads"):
-        if getattr(args, name) < 1:
-            parser.error(f"--{name.replace('_', '-')} must be a positive integer")
+    require_positive(parser, args, ("horizon", "repeats", "threads"))
     if min(args.num_samples) < 1:
         parser.error(f"--num-samples must be positive integers, got {args.num_samples}")
     th.set_num_threads(args.threads)

@@ -216,3 +216,10 @@ def test_planner_probes_select_score_and_run(tmp_path):
     )  # fmt: skip
     assert [r["variant"] for r in rows] == ["base", "obj=first4,k=16", "robust=0.2,k=16"]
     assert all(r["mean_distance"] > 0 for r in rows)
+
+
+@pytest.mark.parametrize("module", [planner_latency, ensemble_latency, rollout_paths])
+def test_latency_benchmarks_reject_a_count_below_one(module, capsys):
+    with pytest.raises(SystemExit):
+        module.main(["--repeats", "0"])
+    assert "--repeats must be a positive integer" in capsys.readouterr().err
