@@ -29,6 +29,7 @@ from pathlib import Path
 import gymnasium as gym
 
 import gcg_envs
+from benchmarks.options import require_positive
 
 PEERS = ("highway-fast-v0", "CarRacing-v3")
 REFERENCE = "GCGHallway-v0"
@@ -207,13 +208,7 @@ def main(argv: list[str] | None = None) -> list[Result]:
     parser.add_argument("--no-memory", action="store_true", help="skip the RSS measurement")
     parser.add_argument("--json", type=Path, help="also write the results here")
     args = parser.parse_args(argv)
-    for name, value in (
-        ("--steps", args.steps),
-        ("--peer-steps", args.peer_steps),
-        ("--repeats", args.repeats),
-    ):
-        if value < 1:
-            parser.error(f"{name} must be a positive integer, got {value}")
+    require_positive(parser, args, ("steps", "peer_steps", "repeats"))
 
     env_ids = [*gcg_envs.ENV_IDS, *gcg_envs.ENV_IDS_3D]
     env_ids += [] if args.no_peers else available_peers()

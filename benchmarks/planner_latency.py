@@ -27,6 +27,7 @@ import torch as th
 from torch import nn
 
 import gcg_envs
+from benchmarks.options import require_positive
 from gcg_agent import GCG
 from gcg_agent.policies import GCGModel
 
@@ -93,15 +94,6 @@ def print_header(benchmark: str, threads: int, argv: list[str] | None) -> None:
         f"{threads} threads, torch {th.__version__}"
     )
     print(f"# command: python -m benchmarks.{benchmark} {' '.join(argv or [])}".rstrip())
-
-
-def require_positive(
-    parser: argparse.ArgumentParser, args: argparse.Namespace, names: tuple[str, ...]
-) -> None:
-    """Exit through ``parser.error`` naming the first of the integer options ``names`` below 1."""
-    for name in names:
-        if getattr(args, name) < 1:
-            parser.error(f"--{name.replace('_', '-')} must be a positive integer")
 
 
 def main(argv: list[str] | None = None) -> dict:

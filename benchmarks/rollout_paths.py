@@ -26,7 +26,8 @@ import gymnasium as gym
 import torch as th
 
 import gcg_envs
-from benchmarks.planner_latency import machine, print_header, require_positive
+from benchmarks.options import require_positive
+from benchmarks.planner_latency import machine, print_header
 from gcg_agent import GCG
 
 

@@ -222,4 +222,4 @@ def test_planner_probes_select_score_and_run(tmp_path):
 def test_latency_benchmarks_reject_a_count_below_one(module, capsys):
     with pytest.raises(SystemExit):
         module.main(["--repeats", "0"])
-    assert "--repeats must be a positive integer" in capsys.readouterr().err
+    assert "--repeats must be a positive integer, got 0" in capsys.readouterr().err

@@ -23,6 +23,7 @@ def test_quick_run_reports_every_env_and_ratio(tmp_path, capsys):
     assert json.loads(out.read_text())["results"][0]["env_id"] == "GCGHallway-v0"
 
 
-def test_bad_arguments_are_rejected():
+def test_bad_arguments_are_rejected(capsys):
     with pytest.raises(SystemExit):
         env_throughput.main(["--steps", "0"])
+    assert "--steps must be a positive integer, got 0" in capsys.readouterr().err
