@@ -31,6 +31,7 @@ from stable_baselines3.common.utils import LinearSchedule
 
 import gcg_envs
 from benchmarks.eval_planners import planner_of
+from benchmarks.options import require_positive
 from gcg_agent import GCG
 from gcg_agent.planners import Planner
 from gcg_envs.evaluation import evaluate_distance_batched
@@ -238,6 +239,12 @@ def main(argv: list[str] | None = None, make_callback: CallbackFactory = Distanc
     if args.plot:
         print(plot(args.plot))
         return
+    require_positive(parser, args, ("steps", "eval_every", "eval_episodes", "threads"))
+    if args.steps % args.eval_every:
+        parser.error(
+            f"--steps {args.steps} must be a multiple of --eval-every {args.eval_every}, "
+            "so that the last evaluation is at the last step"
+        )
     if args.eval_hold is not None and args.planner != "random_shooting":
         raise ValueError(f"--eval-hold needs --planner random_shooting, got {args.planner!r}")
     args.out.mkdir(parents=True, exist_ok=True)

@@ -157,6 +157,26 @@ def test_learn_gcg_evaluates_with_the_eval_planner_and_trains_with_its_own(monke
         learn_gcg.main(["--planner", "cem", "--eval-hold", "2", "--out", str(tmp_path)])
 
 
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--steps", "0"], "--steps must be a positive integer, got 0"),
+        (["--eval-every", "-5"], "--eval-every must be a positive integer, got -5"),
+        (["--eval-episodes", "0"], "--eval-episodes must be a positive integer, got 0"),
+        (["--threads", "0"], "--threads must be a positive integer, got 0"),
+        (
+            ["--steps", "1000", "--eval-every", "300"],
+            "--steps 1000 must be a multiple of --eval-every 300",
+        ),
+    ],
+)
+def test_learn_gcg_rejects_bad_counts_before_training(argv, message, tmp_path, capsys):
+    with pytest.raises(SystemExit):
+        learn_gcg.main([*argv, "--out", str(tmp_path / "out")])
+    assert message in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()
+
+
 def test_average_ablation_evaluates_each_average_beside_the_online_weights(tmp_path):
     from benchmarks import average_ablation
 
