@@ -193,7 +193,9 @@ def test_average_ablation_evaluates_each_average_beside_the_online_weights(tmp_p
     with pytest.raises(ValueError, match=r"taus \[0.0\] are not allowed"):
         average_ablation.AveragedDistanceEval("GCGHallway-v0", 60, 1, 0, taus=(0.0,))
     with pytest.raises(ValueError, match="run it without --average-tau"):
-        average_ablation.main(f"--average-tau 0.1 --seeds 0 --steps 10 --out {tmp_path}".split())
+        average_ablation.main(
+            f"--average-tau 0.1 --seeds 0 --steps 10 --eval-every 10 --out {tmp_path}".split()
+        )
 
 
 def test_planner_probes_select_score_and_run(tmp_path):
