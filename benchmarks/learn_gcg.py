@@ -36,6 +36,7 @@ import gcg_envs
 from benchmarks.eval_planners import planner_of
 from benchmarks.options import require_positive
 from gcg_agent import GCG
+from gcg_agent.augmentation import ActionMirror
 from gcg_agent.planners import Planner
 from gcg_envs.evaluation import evaluate_distance_batched
 
@@ -133,6 +134,7 @@ def run_seed(
         replan_interval=args.replan_interval,
         average_tau=args.average_tau,
         augment_shift=args.augment_shift,
+        augment_mirror=args.augment_mirror,
         seed=seed,
         device="cpu",
     )
@@ -219,6 +221,14 @@ def main(argv: list[str] | None = None, make_callback: CallbackFactory = Distanc
         default=0,
         help="shift training images by up to this many pixels (GCG's augment_shift; 0: off)",
     )
+    parser.add_argument(
+        "--augment-mirror",
+        type=int,
+        nargs="+",
+        metavar="ENTRY",
+        help="mirror half the training windows left-right, negating these action entries "
+        "(GCG's augment_mirror, e.g. 0: the steering; default: off)",
+    )
     parser.add_argument("--planner", default="random_shooting", choices=["random_shooting", "cem"])
     parser.add_argument("--hold", type=int, default=1, help="random shooting: steps per action")
     parser.add_argument(
@@ -248,6 +258,11 @@ def main(argv: list[str] | None = None, make_callback: CallbackFactory = Distanc
             f"--steps {args.steps} must be a multiple of --eval-every {args.eval_every}, "
             "so that the last evaluation is at the last step"
         )
+    if args.augment_mirror is not None:
+        try:
+            ActionMirror(gym.make(args.env).action_space, args.augment_mirror)
+        except ValueError as error:
+            parser.error(f"--augment-mirror: {error}")
     if args.eval_hold is not None and args.planner != "random_shooting":
         raise ValueError(f"--eval-hold needs --planner random_shooting, got {args.planner!r}")
     args.out.mkdir(parents=True, exist_ok=True)

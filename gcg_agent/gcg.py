@@ -15,7 +15,7 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedul
 from stable_baselines3.common.utils import polyak_update
 from torch.nn import functional
 
-from gcg_agent.augmentation import random_shift
+from gcg_agent.augmentation import ActionMirror, mirror_images, random_shift
 from gcg_agent.buffers import SequenceReplayBuffer, SequenceSamples
 from gcg_agent.policies import CnnPolicy, GCGPolicy, MlpPolicy
 from gcg_agent.uncertainty import GCGEnsemble
@@ -109,6 +109,14 @@ class GCG(OffPolicyAlgorithm):
         direction, each window by its own random draw, edges repeated (DrQ's random shift,
         :func:`~gcg_agent.augmentation.random_shift`); needs image observations. Planning sees
         the observation unshifted. 0 (default, the paper): no augmentation.
+    :param augment_mirror: each training window is, with probability 1/2, seen in a left-right
+        mirror: its images flipped (:func:`~gcg_agent.augmentation.mirror_images`) and its
+        actions mirrored as this list says (:class:`~gcg_agent.augmentation.ActionMirror`): for
+        a ``Box``, the entries whose sign flips (``[0]``: the steering of ``GCGHallway-v0``);
+        for ``Discrete(n)``, the mirrored action of each action (``[2, 1, 0]`` for
+        ``GCGHallwayDiscrete-v0``). Needs image observations and an env whose collisions are
+        left-right symmetric. Planning sees the observation unchanged. None (default, the
+        paper): no mirroring.
     :param exploration_schedule: ``[(env_step, value), ...]``: the Gaussian noise std on
         continuous actions (default 0.25 -> 0.05 -> 0.005 at steps 0, 25k, 50k) or the
         epsilon of epsilon-greedy on discrete actions (default 1.0 -> 0.1 -> 0.01). A function of
@@ -171,6 +179,7 @@ class GCG(OffPolicyAlgorithm):
         max_grad_norm: float = 10.0,
         average_tau: float = 0.0,
         augment_shift: int = 0,
+        augment_mirror: list[int] | None = None,
         exploration_schedule: list[tuple[int, float]] | None = None,
         collision_key: str = "collision",
         value_weight: float = 1.0,
@@ -237,6 +246,7 @@ class GCG(OffPolicyAlgorithm):
                 "(pixels; 0: no augmentation)"
             )
         self.augment_shift = int(augment_shift)
+        self.augment_mirror = augment_mirror
         self._check_uncertainty(ensemble_size, dropout, mc_samples, risk_lambda, risk_const)
         if (ensemble_size > 1 or dropout or risk_lambda or risk_const or speed_cost) and (
             self.objective != "collision" or self.bootstrap
@@ -320,6 +330,16 @@ class GCG(OffPolicyAlgorithm):
                 f"augment_shift = {self.augment_shift} shifts images, but the observation space "
                 f"is {self.observation_space}: use augment_shift=0 for vector observations"
             )
+        self._action_mirror: ActionMirror | None = None
+        if self.augment_mirror is not None:
+            if not is_image_space(self.observation_space, check_channels=False):
+                raise ValueError(
+                    f"augment_mirror = {self.augment_mirror} flips images, but the observation "
+                    f"space is {self.observation_space}: use augment_mirror=None for vector "
+                    "observations"
+                )
+            self._action_mirror = ActionMirror(self.action_space, self.augment_mirror)
+            self.augment_mirror = self._action_mirror.entries
         super()._setup_model()
         self.policy.reseed(0 if self.seed is None else self.seed)
         discrete = isinstance(self.action_space, spaces.Discrete)
@@ -556,16 +576,31 @@ class GCG(OffPolicyAlgorithm):
         }
 
     def _augmented(self, data: SequenceSamples) -> SequenceSamples:
-        """The windows with their images randomly shifted (``augment_shift``; 0: unchanged)."""
-        if not self.augment_shift:
+        """The windows with their images randomly mirrored (``augment_mirror``) and shifted
+        (``augment_shift``); unchanged without either."""
+        if not self.augment_shift and self._action_mirror is None:
             return data
         channels_last = not is_image_space_channels_first(self.observation_space)
-        shifted = {
-            name: random_shift(getattr(data, name), self.augment_shift, channels_last)
+        names = [
+            name
             for name in ("observations", "bootstrap_observations")
             if getattr(data, name) is not None and (name == "observations" or self.bootstrap)
-        }
-        return data._replace(**shifted)
+        ]
+        images = {name: getattr(data, name) for name in names}
+        actions = data.actions
+        if self._action_mirror is not None:
+            flip = th.rand(len(actions), device=actions.device) < 0.5  # (B,)
+            actions = th.where(flip[:, None, None], self._action_mirror(actions), actions)
+            images = {
+                name: th.where(flip[:, None, None, None], mirror_images(x, channels_last), x)
+                for name, x in images.items()
+            }
+        if self.augment_shift:
+            images = {
+                name: random_shift(x, self.augment_shift, channels_last)
+                for name, x in images.items()
+            }
+        return data._replace(actions=actions, **images)
 
     def _loss(self, data: SequenceSamples) -> tuple[th.Tensor, dict[str, float]]:
         data = self._augmented(data)
@@ -674,6 +709,7 @@ class GCG(OffPolicyAlgorithm):
             "_plan",
             "_plan_age",
             "_episode_ended",
+            "_action_mirror",
         ]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
