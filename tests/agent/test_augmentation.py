@@ -1,12 +1,17 @@
-"""Random-shift augmentation: each image is an edge-padded crop of itself, any layout."""
+"""Augmentation: random shifts are edge-padded crops, any layout; mirrors flip images and map
+actions to their mirror images."""
 
 from __future__ import annotations
+
+import re
 
 import numpy as np
 import pytest
 import torch as th
+from gymnasium import spaces
 
-from gcg_agent.augmentation import random_shift
+from gcg_agent.augmentation import ActionMirror, mirror_images, random_shift
+from gcg_envs.raycast import ray_angles
 
 
 def shifted_by(image: np.ndarray, dy: int, dx: int, pad: int) -> np.ndarray:
@@ -54,3 +59,57 @@ def test_bad_shift_is_a_clear_error(bad):
 def test_images_must_be_a_batch():
     with pytest.raises(ValueError, match=r"got shape \(4, 4\)"):
         random_shift(th.zeros((4, 4)), 1, False)
+
+
+def test_mirror_images_reverses_the_columns_in_either_layout():
+    images = th.arange(2 * 3 * 4 * 5).view(2, 3, 4, 5)  # (N, C, H, W)
+    flipped = mirror_images(images, channels_last=False)
+    assert th.equal(flipped[..., 0], images[..., 4]) and th.equal(flipped[..., 4], images[..., 0])
+    last = mirror_images(images.permute(0, 2, 3, 1), channels_last=True)
+    assert th.equal(last.permute(0, 3, 1, 2), flipped)
+    assert th.equal(mirror_images(flipped, channels_last=False), images)
+    with pytest.raises(ValueError, match=r"got \(4, 5\)"):
+        mirror_images(images[0, 0], channels_last=False)
+
+
+def test_the_hallway_camera_is_left_right_symmetric():
+    """The premise of mirroring GCGHallway-v0's windows: column j looks at -angle of column
+    W - 1 - j, so a flipped image is the image of the mirrored world."""
+    angles = ray_angles(64, 120.0)
+    np.testing.assert_allclose(angles, -angles[::-1], atol=1e-12)
+
+
+def test_box_mirror_negates_the_named_entries_only():
+    space = spaces.Box(np.array([-2, -1, 0], np.float32), np.array([2, 1, 1], np.float32))
+    mirror = ActionMirror(space, [1, 0])
+    actions = th.tensor([[[0.5, -0.25, 0.75]], [[-1.0, 1.0, 0.0]]])  # (B, H, A)
+    expected = th.tensor([[[-0.5, 0.25, 0.75]], [[1.0, -1.0, 0.0]]])
+    assert th.equal(mirror(actions), expected) and mirror.entries == [1, 0]
+    assert th.equal(mirror(mirror(actions)), actions)
+
+
+def test_discrete_mirror_maps_each_index_and_counts_from_start():
+    mirror = ActionMirror(spaces.Discrete(3), [2, 1, 0])
+    indices = th.tensor([[[0.0], [1.0], [2.0]]])  # (B, H, 1) float indices, as the buffer stores
+    assert th.equal(mirror(indices), th.tensor([[[2.0], [1.0], [0.0]]]))
+    shifted = ActionMirror(spaces.Discrete(4, start=-1), [3, 2, 1, 0])  # -1..2
+    assert th.equal(shifted(th.tensor([[-1.0], [0.0], [2.0]])), th.tensor([[2.0], [1.0], [-1.0]]))
+
+
+@pytest.mark.parametrize(
+    ("space", "mirror", "fragment"),
+    [
+        (spaces.Box(-1, 1, (1,)), [1], "must list distinct action entries in [0, 0]"),
+        (spaces.Box(-1, 1, (2,)), [0, 0], "must list distinct action entries in [0, 1]"),
+        (spaces.Box(0, 1, (1,)), [0], "entry 0 has bounds [0.0, 1.0]"),
+        (spaces.Discrete(3), [0, 1, 2, 3], "the mirrored action of each action 0..2"),
+        (spaces.Discrete(3), [1, 2, 0], "a permutation that is its own inverse"),
+        (spaces.Box(-1, 1, (1,)), [], "must be a non-empty list of integers"),
+        (spaces.Box(-1, 1, (1,)), 0, "augment_mirror = 0 is not allowed"),
+        (spaces.Box(-1, 1, (1,)), [True], "augment_mirror = [True] is not allowed"),
+        (spaces.Box(-1, 1, (2, 2)), [0], "needs a Discrete or a 1-D Box action space"),
+    ],
+)
+def test_bad_mirrors_are_clear_errors(space, mirror, fragment):
+    with pytest.raises(ValueError, match=re.escape(fragment)):
+        ActionMirror(space, mirror)

@@ -230,6 +230,8 @@ def test_nan_loss_stops_with_a_clear_error_and_keeps_the_weights(tmp_path, monke
         ({"average_tau": "0.1"}, "average_tau = '0.1' is not allowed"),
         ({"augment_shift": -2}, "augment_shift = -2 is not allowed: must be an integer >= 0"),
         ({"augment_shift": 1.5}, "augment_shift = 1.5 is not allowed"),
+        ({"augment_mirror": [1]}, "augment_mirror = [1] is not allowed for Box(-1.0, 1.0, (1,)"),
+        ({"augment_mirror": 0}, "augment_mirror = 0 is not allowed: must be a non-empty list"),
         ({"replan_interval": 0}, "replan_interval = 0 is not allowed: must be an integer in"),
         ({"replan_interval": 17}, "[1, horizon = 16]"),
         ({"replan_interval": True}, "replan_interval = True is not allowed"),
@@ -451,6 +453,50 @@ def test_augment_shift_trains_on_shifted_windows_and_needs_images():
     depth = gym.make("GCGHallway-v0", config={"observation": {"type": "depth"}})
     with pytest.raises(ValueError, match="augment_shift = 1 shifts images, but the observation"):
         GCG("MlpPolicy", depth, augment_shift=1, **TINY)
+
+
+@pytest.mark.parametrize(
+    ("env_id", "mirror"), [("GCGHallway-v0", [0]), ("GCGHallwayDiscrete-v0", [2, 1, 0])]
+)
+def test_augment_mirror_trains_on_mirrored_windows(env_id, mirror, tmp_path):
+    """Each trained window is the sampled one, or its images flipped left-right together with
+    its actions mirrored (negated steering; discrete 0 <-> 2); both occur."""
+    env = gym.make(env_id)
+    model = tiny(env, augment_mirror=mirror, learning_starts=30, batch_size=16)
+    sampled, trained = [], []
+    real_sample, real_evaluate = model.replay_buffer.sample, model.policy.evaluate
+
+    def recording_sample(*args, **kwargs):
+        data = real_sample(*args, **kwargs)
+        sampled.append((data.observations.clone(), data.actions.clone()))
+        return data
+
+    def recording_evaluate(obs, actions, model=None):
+        trained.append((obs.clone(), actions.clone()))
+        return real_evaluate(obs, actions, model)
+
+    model.replay_buffer.sample, model.policy.evaluate = recording_sample, recording_evaluate
+    model.learn(40)
+    assert len(sampled) == len(trained) == model._n_updates > 0
+    kept = flipped = 0
+    for (obs, actions), (obs_seen, actions_seen) in zip(sampled, trained, strict=True):
+        mirrored = -actions if mirror == [0] else 2 - actions
+        for i in range(len(obs)):  # (B, 4, 36, 64) channel-first: the width is dim 2 of each
+            if th.equal(obs_seen[i], obs[i]) and th.equal(actions_seen[i], actions[i]):
+                kept += 1
+            else:
+                assert th.equal(obs_seen[i], obs[i].flip(2))
+                assert th.equal(actions_seen[i], mirrored[i])
+                flipped += 1
+    assert kept > 0 and flipped > 0
+    model.save(tmp_path / "mirror")
+    assert GCG.load(tmp_path / "mirror", device="cpu").augment_mirror == mirror
+
+
+def test_augment_mirror_needs_images():
+    depth = gym.make("GCGHallway-v0", config={"observation": {"type": "depth"}})
+    with pytest.raises(ValueError, match=r"augment_mirror = \[0\] flips images, but the obs"):
+        GCG("MlpPolicy", depth, augment_mirror=[0], **TINY)
 
 
 def test_replan_interval_executes_each_plan_for_that_many_steps(tmp_path):
