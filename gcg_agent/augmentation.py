@@ -98,7 +98,6 @@ class ActionMirror:
                     "inverse (e.g. [2, 1, 0] for steering left, straight, right)"
                 )
             self._index = th.as_tensor(entries, dtype=th.long)
-            self._start = int(space.start)
             self._sign = None
         elif isinstance(space, spaces.Box) and len(space.shape) == 1:
             dim = space.shape[0]
@@ -125,9 +124,9 @@ class ActionMirror:
 
     def __call__(self, actions: th.Tensor) -> th.Tensor:
         """The mirrored actions of ``actions`` (..., A): scaled Box actions, or (..., 1) float
-        indices of a Discrete space (counted from the space's ``start``), as the buffer stores."""
+        indices 0..n-1 of a Discrete space, as the buffer stores them."""
         if self._sign is not None:
             return actions * self._sign.to(actions.device, actions.dtype)
         assert self._index is not None
         index = self._index.to(actions.device)
-        return index[actions.long() - self._start].to(actions.dtype) + self._start
+        return index[actions.long()].to(actions.dtype)

@@ -306,6 +306,11 @@ class GCG(OffPolicyAlgorithm):
             self._setup_model()
 
     def _setup_model(self) -> None:
+        if isinstance(self.action_space, spaces.Discrete) and self.action_space.start != 0:
+            raise ValueError(
+                f"GCG needs Discrete actions numbered from 0, got {self.action_space} (start = "
+                f"{self.action_space.start}): wrap the env to use Discrete({self.action_space.n})"
+            )
         self.speed_cost = self._speed_cost_with_range()
         self.policy_kwargs = {
             "horizon": self.horizon,

@@ -88,12 +88,12 @@ def test_box_mirror_negates_the_named_entries_only():
     assert th.equal(mirror(mirror(actions)), actions)
 
 
-def test_discrete_mirror_maps_each_index_and_counts_from_start():
+def test_discrete_mirror_maps_each_index():
     mirror = ActionMirror(spaces.Discrete(3), [2, 1, 0])
     indices = th.tensor([[[0.0], [1.0], [2.0]]])  # (B, H, 1) float indices, as the buffer stores
     assert th.equal(mirror(indices), th.tensor([[[2.0], [1.0], [0.0]]]))
-    shifted = ActionMirror(spaces.Discrete(4, start=-1), [3, 2, 1, 0])  # -1..2
-    assert th.equal(shifted(th.tensor([[-1.0], [0.0], [2.0]])), th.tensor([[2.0], [1.0], [-1.0]]))
+    swap = ActionMirror(spaces.Discrete(4), [1, 0, 2, 3])
+    assert th.equal(swap(th.tensor([[0.0], [1.0], [3.0]])), th.tensor([[1.0], [0.0], [3.0]]))
 
 
 @pytest.mark.parametrize(

@@ -243,6 +243,23 @@ def test_bad_arguments_are_clear_errors(kwargs, fragment):
         GCG("CnnPolicy", gym.make("GCGHallway-v0"), **{**TINY, **kwargs})
 
 
+class StartsAtOne(gym.ActionWrapper):
+    """GCGHallwayDiscrete-v0 with its actions numbered 1..3."""
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        self.action_space = gym.spaces.Discrete(3, start=1)
+
+    def action(self, action: int) -> int:
+        return int(action) - 1
+
+
+def test_discrete_actions_must_start_at_zero():
+    env = StartsAtOne(gym.make("GCGHallwayDiscrete-v0"))
+    with pytest.raises(ValueError, match=r"numbered from 0, got Discrete\(3, start=1\)"):
+        GCG("CnnPolicy", env, **TINY)
+
+
 def test_policy_class_is_exposed():
     assert GCG.policy_aliases["CnnPolicy"] is GCGPolicy
 
