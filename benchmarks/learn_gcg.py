@@ -135,6 +135,7 @@ def run_seed(
         average_tau=args.average_tau,
         augment_shift=args.augment_shift,
         augment_mirror=args.augment_mirror,
+        replay_buffer_kwargs={"collision_fraction": args.collision_fraction},
         seed=seed,
         device="cpu",
     )
@@ -229,6 +230,13 @@ def main(argv: list[str] | None = None, make_callback: CallbackFactory = Distanc
         help="mirror half the training windows left-right, negating these action entries "
         "(GCG's augment_mirror, e.g. 0: the steering; default: off)",
     )
+    parser.add_argument(
+        "--collision-fraction",
+        type=float,
+        default=0.0,
+        help="draw this fraction of each batch from windows that contain a collision "
+        "(SequenceReplayBuffer's collision_fraction, in [0, 1]; 0: uniform windows)",
+    )
     parser.add_argument("--planner", default="random_shooting", choices=["random_shooting", "cem"])
     parser.add_argument("--hold", type=int, default=1, help="random shooting: steps per action")
     parser.add_argument(
@@ -263,6 +271,8 @@ def main(argv: list[str] | None = None, make_callback: CallbackFactory = Distanc
             ActionMirror(gym.make(args.env).action_space, args.augment_mirror)
         except ValueError as error:
             parser.error(f"--augment-mirror: {error}")
+    if not 0.0 <= args.collision_fraction <= 1.0:
+        parser.error(f"--collision-fraction must be in [0, 1], got {args.collision_fraction}")
     if args.eval_hold is not None and args.planner != "random_shooting":
         raise ValueError(f"--eval-hold needs --planner random_shooting, got {args.planner!r}")
     args.out.mkdir(parents=True, exist_ok=True)

@@ -89,6 +89,14 @@ class SequenceReplayBuffer(ReplayBuffer):
     :param ensemble_size: members of a bootstrap ensemble; above 1 every transition stores one
         Poisson(1) count per member (:func:`~gcg_agent.uncertainty.bootstrap_counts`), returned
         as ``member_weights`` of the windows that start there.
+    :param collision_fraction: the fraction of each batch drawn from the windows that contain a
+        collision (a stored step whose label is 1), the rest uniformly from all windows; in [0, 1].
+        A crash window is drawn by picking a stored collision uniformly and a start 0..H-1 steps
+        before it, within its episode; a draw whose window is not valid (it would cross the write
+        pointer) and the whole share while no collision is stored are drawn uniformly instead.
+        This over-samples the rare collision data, and so raises the predicted probabilities;
+        planners that rank sequences are unaffected by a uniform shift. 0 (default, the paper):
+        uniform windows.
     """
 
     def __init__(
@@ -106,6 +114,7 @@ class SequenceReplayBuffer(ReplayBuffer):
         dedup_frames: bool = True,
         frame_channels: int = 1,
         ensemble_size: int = 1,
+        collision_fraction: float = 0.0,
     ) -> None:
         if not isinstance(observation_space, spaces.Box):
             raise ValueError(f"GCG needs a Box observation space, got {observation_space}")
@@ -120,6 +129,16 @@ class SequenceReplayBuffer(ReplayBuffer):
             raise ValueError(
                 f"horizon = {horizon} must be >= 1 and bootstrap_steps = {bootstrap_steps} >= 0"
             )
+        if (
+            isinstance(collision_fraction, bool)
+            or not isinstance(collision_fraction, (int, float, np.integer, np.floating))
+            or not 0.0 <= collision_fraction <= 1.0
+        ):
+            raise ValueError(
+                f"collision_fraction = {collision_fraction!r} must be a number in [0, 1]: the "
+                "fraction of each batch drawn from windows that contain a collision"
+            )
+        self.collision_fraction = float(collision_fraction)
         BaseBuffer.__init__(self, buffer_size, observation_space, action_space, device, n_envs)
         self.buffer_size = max(buffer_size // n_envs, 1)
         self.optimize_memory_usage = False
@@ -297,7 +316,30 @@ class SequenceReplayBuffer(ReplayBuffer):
             )
         t = (first + np.random.randint(0, count, size=batch_size)) % self.buffer_size
         env_index = np.random.randint(0, self.n_envs, size=batch_size)
+        if getattr(self, "collision_fraction", 0.0) > 0.0:  # buffers pickled before it: 0
+            self._draw_collision_windows(t, env_index, count, first)
         return self._get_samples(t, env_index)
+
+    def _draw_collision_windows(
+        self, t: np.ndarray, env: np.ndarray, count: int, first: int
+    ) -> None:
+        """Overwrite the first ``collision_fraction`` of the window starts ``t`` (B,) of envs
+        ``env`` (B,) in place with valid starts of windows that contain a stored collision."""
+        k = round(self.collision_fraction * len(t))
+        crashes = np.flatnonzero(self.collisions)  # flat (position, env) indices
+        if k == 0 or len(crashes) == 0:
+            return
+        crash_t, crash_env = np.divmod(
+            crashes[np.random.randint(0, len(crashes), size=k)], self.n_envs
+        )
+        # A start 0..min(H - 1, age) steps before the collision: inside its episode.
+        reach = np.minimum(self.horizon - 1, self.age[crash_t, crash_env]) + 1
+        start = (
+            crash_t - np.floor(np.random.random(k) * reach).astype(np.int64)
+        ) % self.buffer_size
+        valid = (start - first) % self.buffer_size < count
+        t[:k] = np.where(valid, start, t[:k])
+        env[:k] = np.where(valid, crash_env, env[:k])
 
     def _random_actions(self, shape: tuple[int, ...]) -> np.ndarray:
         if isinstance(self.action_space, spaces.Discrete):

@@ -240,3 +240,55 @@ def test_discrete_actions_and_devices():
     assert s.actions[0, 2, 0].item() in (0, 1, 2)  # padding after the collision
     assert s.labels.tolist() == [[0, 1, 1]]
     assert gym.spaces.Discrete(3).contains(int(s.actions[0, 2, 0].item()))
+
+
+def starts_of(batch) -> np.ndarray:
+    return batch.observations[:, 0].numpy().astype(int)  # observation t is [t, t]
+
+
+def test_collision_fraction_draws_windows_that_contain_a_collision():
+    buffer = SequenceReplayBuffer(
+        100, VECTOR, ACTIONS, device="cpu", horizon=6, collision_fraction=0.5
+    )
+    # t = 0..2 end in a truncation; t = 3, 4 crash (age 1 at the collision); t = 5..44 plain.
+    fill(buffer, [[".", ".", "T"], [".", "C"], ["."] * 40])
+    crash, rest = set(), set()
+    for _ in range(100):
+        batch = buffer.sample(32)
+        starts = starts_of(batch)
+        # The first 16 windows contain the collision at t = 4: they start at 3 or 4, not in the
+        # previous episode (t = 0..2) although H - 1 = 5 steps before it would reach there.
+        assert set(starts[:16]) <= {3, 4}
+        assert (batch.labels[:16].sum(dim=1) > 0).all()
+        crash |= set(starts[:16])
+        rest |= set(starts[16:])
+    assert crash == {3, 4}
+    assert rest == set(range(39))  # the rest stay uniform over all valid starts
+
+
+def test_collision_windows_never_reach_the_write_pointer():
+    buffer = SequenceReplayBuffer(
+        100, VECTOR, ACTIONS, device="cpu", horizon=4, collision_fraction=1.0
+    )
+    fill(buffer, [["."] * 10 + ["c", ".", "."]])  # a lifelong collision at t = 10, 13 steps
+    starts = np.concatenate([starts_of(buffer.sample(32)) for _ in range(50)])
+    # Windows of the collision start at 7..10; valid starts are 0..8 (13 - 4 - 1). Draws that
+    # would start at 9 or 10 are drawn uniformly instead.
+    assert starts.max() <= 8
+    assert {7, 8} <= set(starts)
+    assert np.mean((starts == 7) | (starts == 8)) > 0.5
+
+
+def test_collision_fraction_without_collisions_samples_uniformly():
+    buffer = SequenceReplayBuffer(
+        100, VECTOR, ACTIONS, device="cpu", horizon=4, collision_fraction=1.0
+    )
+    fill(buffer, [["."] * 20])
+    starts = np.concatenate([starts_of(buffer.sample(32)) for _ in range(20)])
+    assert set(starts) == set(range(16))
+
+
+@pytest.mark.parametrize("fraction", [-0.1, 1.5, float("nan"), True, "0.5", None])
+def test_bad_collision_fraction_is_a_clear_error(fraction):
+    with pytest.raises(ValueError, match=r"collision_fraction = .* must be a number in \[0, 1\]"):
+        SequenceReplayBuffer(100, VECTOR, ACTIONS, device="cpu", collision_fraction=fraction)

@@ -562,3 +562,32 @@ def test_replan_interval_one_plans_at_every_step():
     model.policy.plan = lambda *a, **k: calls.append(1) or real_plan(*a, **k)
     model.learn(60)
     assert model.replan_interval == 1 and len(calls) == 60 - TINY["learning_starts"]
+
+
+def test_collision_fraction_trains_on_crash_windows(tmp_path):
+    """replay_buffer_kwargs={"collision_fraction": 0.5}: while collisions are stored, and none
+    within H steps of the write pointer (their windows are not complete yet), half of every batch
+    are windows that contain one; the setting survives save/load."""
+    env = gym.make("GCGHallway-v0")
+    model = tiny(
+        env, learning_starts=60, batch_size=8, replay_buffer_kwargs={"collision_fraction": 0.5}
+    )
+    batches = []
+    real_sample = model.replay_buffer.sample
+
+    def recording_sample(*args, **kwargs):
+        data = real_sample(*args, **kwargs)
+        buffer = model.replay_buffer
+        crashes = buffer.collisions[: buffer.pos, 0]
+        batches.append((crashes.any() and not crashes[-16:].any(), data.labels.clone()))
+        return data
+
+    model.replay_buffer.sample = recording_sample
+    model.learn(150)
+    with_crashes = [labels for stored, labels in batches if stored]
+    assert with_crashes, "no collision in 150 random-ish steps: make the test's run longer"
+    for labels in with_crashes:
+        assert (labels[:4].sum(dim=1) > 0).all()
+    model.save(tmp_path / "crash")
+    loaded = GCG.load(tmp_path / "crash", env=env, device="cpu")
+    assert loaded.replay_buffer.collision_fraction == 0.5

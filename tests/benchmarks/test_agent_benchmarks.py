@@ -169,6 +169,7 @@ def test_learn_gcg_evaluates_with_the_eval_planner_and_trains_with_its_own(monke
             "--steps 1000 must be a multiple of --eval-every 300",
         ),
         (["--augment-mirror", "1"], "--augment-mirror: augment_mirror = [1] is not allowed"),
+        (["--collision-fraction", "1.5"], "--collision-fraction must be in [0, 1], got 1.5"),
     ],
 )
 def test_learn_gcg_rejects_bad_counts_before_training(argv, message, tmp_path, capsys):
