@@ -94,9 +94,10 @@ class SequenceReplayBuffer(ReplayBuffer):
         A crash window is drawn by picking a stored collision uniformly and a start 0..H-1 steps
         before it, within its episode; a draw whose window is not valid (it would cross the write
         pointer) and the whole share while no collision is stored are drawn uniformly instead.
-        This over-samples the rare collision data, and so raises the predicted probabilities;
-        planners that rank sequences are unaffected by a uniform shift. 0 (default, the paper):
-        uniform windows.
+        This over-samples the rare collision data, and so raises the predicted collision
+        probabilities: the planner still ranks sequences by them, but they are no longer
+        calibrated (risk margins and speed costs read them as probabilities). 0 (default, the
+        paper): uniform windows.
     """
 
     def __init__(

@@ -138,7 +138,8 @@ class GCG(OffPolicyAlgorithm):
         (``speed_range`` [m/s], read from the env's ``config["action"]["speed_range"]`` when
         missing; ``target_speed``, ``task_weight``, ``collision_weight``, ``power``).
     :param replay_buffer_kwargs: extra ``SequenceReplayBuffer`` settings (``dedup_frames``,
-        ``frame_channels``).
+        ``frame_channels``, ``collision_fraction``: the share of each batch drawn from windows
+        that contain a collision; 0, the paper: uniform windows).
     :param policy_kwargs: extra ``GCGPolicy`` settings (network sizes, features extractor...).
     :param stats_window_size: episodes averaged in the rollout logs.
     :param tensorboard_log: tensorboard log folder (None: no tensorboard).
