@@ -327,8 +327,10 @@ class SequenceReplayBuffer(ReplayBuffer):
         """Overwrite the first ``collision_fraction`` of the window starts ``t`` (B,) of envs
         ``env`` (B,) in place with valid starts of windows that contain a stored collision."""
         k = round(self.collision_fraction * len(t))
+        if k == 0:
+            return
         crashes = np.flatnonzero(self.collisions)  # flat (position, env) indices
-        if k == 0 or len(crashes) == 0:
+        if len(crashes) == 0:
             return
         crash_t, crash_env = np.divmod(
             crashes[np.random.randint(0, len(crashes), size=k)], self.n_envs
