@@ -136,6 +136,9 @@ def run_seed(
         augment_shift=args.augment_shift,
         augment_mirror=args.augment_mirror,
         replay_buffer_kwargs={"collision_fraction": args.collision_fraction},
+        dropout=args.dropout,
+        mc_samples=args.mc_samples,
+        risk_lambda=args.risk_lambda,
         seed=seed,
         device="cpu",
     )
@@ -237,6 +240,26 @@ def main(argv: list[str] | None = None, make_callback: CallbackFactory = Distanc
         help="draw this fraction of each batch from windows that contain a collision "
         "(SequenceReplayBuffer's collision_fraction, in [0, 1]; 0: uniform windows)",
     )
+    parser.add_argument(
+        "--dropout",
+        type=float,
+        default=0.0,
+        help="drop probability before the last layer of the collision head (GCG's dropout; "
+        "0: none)",
+    )
+    parser.add_argument(
+        "--mc-samples",
+        type=int,
+        default=1,
+        help="dropout passes per plan (GCG's mc_samples; needs --dropout > 0)",
+    )
+    parser.add_argument(
+        "--risk-lambda",
+        type=float,
+        default=0.0,
+        help="plan with sigmoid(mean + lambda x std) of the dropout passes' logits "
+        "(GCG's risk_lambda; 0: their mean)",
+    )
     parser.add_argument("--planner", default="random_shooting", choices=["random_shooting", "cem"])
     parser.add_argument("--hold", type=int, default=1, help="random shooting: steps per action")
     parser.add_argument(
@@ -260,7 +283,9 @@ def main(argv: list[str] | None = None, make_callback: CallbackFactory = Distanc
     if args.plot:
         print(plot(args.plot))
         return
-    require_positive(parser, args, ("steps", "eval_every", "eval_episodes", "threads"))
+    require_positive(
+        parser, args, ("steps", "eval_every", "eval_episodes", "threads", "mc_samples")
+    )
     if args.steps % args.eval_every:
         parser.error(
             f"--steps {args.steps} must be a multiple of --eval-every {args.eval_every}, "
@@ -273,6 +298,10 @@ def main(argv: list[str] | None = None, make_callback: CallbackFactory = Distanc
             parser.error(f"--augment-mirror: {error}")
     if not 0.0 <= args.collision_fraction <= 1.0:
         parser.error(f"--collision-fraction must be in [0, 1], got {args.collision_fraction}")
+    try:
+        GCG._check_uncertainty(1, args.dropout, args.mc_samples, args.risk_lambda, 0.0)
+    except ValueError as error:
+        parser.error(f"--dropout, --mc-samples, --risk-lambda: {error}")
     if args.eval_hold is not None and args.planner != "random_shooting":
         raise ValueError(f"--eval-hold needs --planner random_shooting, got {args.planner!r}")
     args.out.mkdir(parents=True, exist_ok=True)

@@ -8,6 +8,7 @@ import pytest
 import torch as th
 
 from benchmarks import ensemble_latency, learn_gcg, planner_latency, rollout_paths
+from gcg_agent import GCG
 from gcg_agent.policies import GCGModel
 
 
@@ -170,6 +171,10 @@ def test_learn_gcg_evaluates_with_the_eval_planner_and_trains_with_its_own(monke
         ),
         (["--augment-mirror", "1"], "--augment-mirror: augment_mirror = [1] is not allowed"),
         (["--collision-fraction", "1.5"], "--collision-fraction must be in [0, 1], got 1.5"),
+        (["--mc-samples", "0"], "--mc-samples must be a positive integer, got 0"),
+        (["--dropout", "1.0"], "dropout = 1.0 is not allowed: must be a number in [0, 1)"),
+        (["--mc-samples", "4"], "mc_samples = 4 needs dropout > 0"),
+        (["--risk-lambda", "-1", "--dropout", "0.1"], "risk_lambda = -1.0 is not allowed"),
     ],
 )
 def test_learn_gcg_rejects_bad_counts_before_training(argv, message, tmp_path, capsys):
@@ -247,3 +252,16 @@ def test_latency_benchmarks_reject_a_count_below_one(module, capsys):
     with pytest.raises(SystemExit):
         module.main(["--repeats", "0"])
     assert "--repeats must be a positive integer, got 0" in capsys.readouterr().err
+
+
+def test_learn_gcg_trains_and_plans_with_mc_dropout(tmp_path):
+    learn_gcg.main(
+        "--seeds 0 --steps 60 --eval-every 60 --eval-episodes 1 --num-samples 8 "
+        "--learning-starts 40 --dropout 0.2 --mc-samples 3 --risk-lambda 1.5 --save "
+        f"--out {tmp_path}".split()
+    )
+    model = GCG.load(tmp_path / "model_seed_0", device="cpu")
+    assert (model.dropout, model.mc_samples, model.risk_lambda) == (0.2, 3, 1.5)
+    assert model.policy.uses_estimates and model.policy.dropout_scales(True).shape[2] == 3
+    settings = json.loads((tmp_path / "seed_0.json").read_text())["settings"]
+    assert (settings["dropout"], settings["mc_samples"], settings["risk_lambda"]) == (0.2, 3, 1.5)
