@@ -14,6 +14,11 @@ comma-separated ``key=value`` changes to it:
 - ``select=topk,topk=N``: execute the mean of the N best sequences' first actions.
 - ``robust=D``: score each candidate by the worst of itself and its copies shifted by +D and -D
   in every action entry (clipped to [-1, 1]): 3 K rollouts.
+- ``seg=L1-L2-...``: piecewise-constant candidates with these segment lengths (summing to H),
+  e.g. ``seg=2-2-4-8``: fine steps first, coarse ones later; overrides ``hold``.
+- ``steer=W``: subtract ``W`` times the mean absolute action over the H steps (a preference
+  for going straight where the collision estimates tie); ``smooth=W``: subtract ``W`` times the
+  mean absolute change between consecutive actions of a sequence.
 
 Usage::
 
@@ -33,7 +38,7 @@ from benchmarks.eval_planners import run
 from gcg_agent import GCG
 from gcg_agent.planners import RandomShooting, ScoreFn
 
-KEYS = ("hold", "k", "obj", "sobol", "select", "topk", "robust")
+KEYS = ("hold", "k", "obj", "sobol", "select", "topk", "robust", "steer", "smooth", "seg")
 
 
 class ProbePlanner(RandomShooting):
@@ -53,11 +58,14 @@ class ProbePlanner(RandomShooting):
         sobol: bool = False,
         topk: int = 0,
         robust: float = 0.0,
+        segments: tuple[int, ...] = (),
     ) -> None:
         super().__init__(action_space, horizon, num_samples, hold)
         if self.discrete:
             raise ValueError("planner probes need a Box action space")
-        self.sobol, self.topk, self.robust = sobol, topk, robust
+        if segments and (sum(segments) != horizon or min(segments) < 1):
+            raise ValueError(f"seg={segments}: positive lengths summing to H = {horizon} needed")
+        self.sobol, self.topk, self.robust, self.segments = sobol, topk, robust, segments
 
     def plan(
         self,
@@ -73,6 +81,11 @@ class ProbePlanner(RandomShooting):
             engine = th.quasirandom.SobolEngine(segments * self.action_dim, scramble=True, seed=0)
             draws = engine.draw(self.num_samples).view(self.num_samples, segments, -1) * 2 - 1
             candidates = draws.repeat_interleave(self.hold, dim=-2)[None, :, : self.horizon]
+        elif self.segments:
+            shape = (1, self.num_samples, len(self.segments), self.action_dim)
+            draws = th.rand(shape, generator=generator, device=device) * 2.0 - 1.0
+            lengths = th.tensor(self.segments, device=device)
+            candidates = draws.repeat_interleave(lengths, dim=-2)
         else:
             candidates = self.uniform((1, self.num_samples), generator, device, self.hold)
         candidates = candidates.expand(batch, *candidates.shape[1:])
@@ -115,6 +128,19 @@ def objective_score(model: GCG, name: str) -> Callable[..., th.Tensor]:
     raise ValueError(f"obj={name!r}: must be firstP, discG or last")
 
 
+def with_action_costs(score: Callable[..., th.Tensor], steer: float, smooth: float) -> Any:
+    """``score`` minus ``steer`` x mean |a_t| and ``smooth`` x mean |a_t - a_(t-1)| of each
+    candidate (B, K, H, A), both averaged over steps and action entries."""
+
+    def costed(state: Any, candidates: th.Tensor, net: Any = None, scales: Any = None) -> Any:
+        cost = steer * candidates.abs().mean(dim=(-2, -1))
+        if smooth:
+            cost = cost + smooth * candidates.diff(dim=-2).abs().mean(dim=(-2, -1))
+        return score(state, candidates, net, scales) - cost
+
+    return costed
+
+
 def configurer(model: GCG) -> Callable[[str], None]:
     """Sets ``model``'s planner and objective for each variant."""
     policy = model.policy
@@ -132,11 +158,14 @@ def configurer(model: GCG) -> Callable[[str], None]:
             sobol=parts.get("sobol") == "1",
             topk=int(parts.get("topk", 8)) if parts.get("select") == "topk" else 0,
             robust=float(parts.get("robust", 0.0)),
+            segments=tuple(int(n) for n in parts["seg"].split("-")) if "seg" in parts else (),
         )
+        policy.__dict__.pop("score_sequences", None)  # back to the class's objective
         if "obj" in parts:
             policy.score_sequences = objective_score(model, parts["obj"])  # type: ignore[method-assign]
-        else:
-            policy.__dict__.pop("score_sequences", None)  # back to the class's objective
+        steer, smooth = float(parts.get("steer", 0.0)), float(parts.get("smooth", 0.0))
+        if steer or smooth:
+            policy.score_sequences = with_action_costs(policy.score_sequences, steer, smooth)  # type: ignore[method-assign]
 
     return configure
 

@@ -227,6 +227,12 @@ def test_planner_probes_select_score_and_run(tmp_path):
     assert abs(best[0, 0, 0] + 0.5) < 0.02  # worst-of-three prefers the broad bump
     top, _ = planner_probes.ProbePlanner(box, 4, 64, 4, topk=64).plan(spiky, 1, gen, cpu)
     assert top.abs().max() < 0.3  # the mean of all 64 uniform sequences
+    segmented = planner_probes.ProbePlanner(box, 8, 32, 1, segments=(1, 3, 4))
+    best, _ = segmented.plan(lambda c: c[..., 0].sum(dim=-1), 1, gen, cpu)
+    assert best.shape == (1, 8, 1) and best.sum() > 0  # the highest-scoring of 32 draws
+    assert len(best[0, 1:4].unique()) == 1 and len(best[0, 4:].unique()) == 1
+    with pytest.raises(ValueError, match=r"seg=\(2, 2\): positive lengths summing to H = 8"):
+        planner_probes.ProbePlanner(box, 8, 32, 1, segments=(2, 2))
     model = GCG("CnnPolicy", "GCGHallway-v0", num_samples=8, learning_starts=10, seed=0)
     model.learn(30)
     model.save(tmp_path / "m")
@@ -237,13 +243,24 @@ def test_planner_probes_select_score_and_run(tmp_path):
     assert planner_probes.objective_score(model, "disc1.0")(state, seqs).shape == (1, 5)
     with pytest.raises(ValueError, match="obj='max': must be firstP, discG or last"):
         planner_probes.objective_score(model, "max")
+    zero = planner_probes.with_action_costs(lambda *args: th.zeros((1, 2)), 0.5, 2.0)
+    steps = th.tensor([[[0.5], [0.5], [0.5]], [[-1.0], [1.0], [-1.0]]])[None]  # (1, 2, 3, 1)
+    th.testing.assert_close(zero(None, steps), th.tensor([[-0.25, -0.5 - 4.0]]))
+    planner_probes.configurer(model)("steer=0.1,smooth=0.2")
+    cost = 0.1 * seqs.abs().mean(dim=(-2, -1)) + 0.2 * seqs.diff(dim=-2).abs().mean(dim=(-2, -1))
+    plain = type(policy).score_sequences(policy, state, seqs)
+    th.testing.assert_close(policy.score_sequences(state, seqs), plain - cost)
+    planner_probes.configurer(model)("base")
+    th.testing.assert_close(policy.score_sequences(state, seqs), plain)
     with pytest.raises(ValueError, match=r"unknown keys \['kk'\]"):
         planner_probes.configurer(model)("kk=3")
     rows = planner_probes.main(
         [str(tmp_path / "m.zip"), "--variants", "base", "obj=first4,k=16", "robust=0.2,k=16",
-         "--episodes", "1"]
+         "seg=4-4-8,k=16,steer=0.1", "--episodes", "1"]
     )  # fmt: skip
-    assert [r["variant"] for r in rows] == ["base", "obj=first4,k=16", "robust=0.2,k=16"]
+    assert [r["variant"] for r in rows] == [
+        "base", "obj=first4,k=16", "robust=0.2,k=16", "seg=4-4-8,k=16,steer=0.1"
+    ]  # fmt: skip
     assert all(r["mean_distance"] > 0 for r in rows)
 
 
