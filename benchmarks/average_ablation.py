@@ -6,7 +6,8 @@ that the online and averaged columns of a row come from the same training run. T
 start from the initial weights and move ``tau`` of the way to the online weights after every
 env step with a gradient step (GCG's ``average_tau`` starts with the plain mean instead, which
 differs only in the first ``1 / tau`` steps). Each seed's JSON gets an ``averages`` list of
-``{"env_steps": ..., "average_<tau>": metres}`` rows beside its ``curve``.
+``{"env_steps": ..., "average_<tau>": metres, "distances_<tau>": [metres per episode]}`` rows
+beside its ``curve``.
 
 Usage::
 
@@ -62,17 +63,20 @@ class AveragedDistanceEval(learn_gcg.DistanceEval):
                             average[key].lerp_(value, tau)
         if self.num_timesteps % self.every == 0:
             self.rows.append({"env_steps": self.num_timesteps, **self._evaluate_averages()})
-            print(f"  seed {self.seed} averages: {self.rows[-1]}", flush=True)
+            means = {k: v for k, v in self.rows[-1].items() if not k.startswith("distances")}
+            print(f"  seed {self.seed} averages: {means}", flush=True)
         return super()._on_step()
 
-    def _evaluate_averages(self) -> dict[str, float]:
+    def _evaluate_averages(self) -> dict[str, Any]:
         policy = self.model.policy
         online = copy.deepcopy(policy.model.state_dict())
-        found = {}
+        found: dict[str, Any] = {}
         try:
             for tau, average in self.averages.items():
                 policy.model.load_state_dict(average)
-                found[f"average_{tau:g}"] = float(np.mean(self.evaluate()))
+                distances = [float(d) for d in self.evaluate()]
+                found[f"average_{tau:g}"] = float(np.mean(distances))
+                found[f"distances_{tau:g}"] = distances
         finally:
             policy.model.load_state_dict(online)
         return found

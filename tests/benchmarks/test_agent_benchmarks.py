@@ -197,6 +197,8 @@ def test_average_ablation_evaluates_each_average_beside_the_online_weights(tmp_p
     assert [r["env_steps"] for r in rows] == [60, 120]
     # tau = 1: the average is the online weights, so it drives exactly the online curve
     assert [r["average_1"] for r in rows] == [p["mean_distance"] for p in result["curve"]]
+    assert [r["distances_1"] for r in rows] == [p["distances"] for p in result["curve"]]
+    assert all(len(r["distances_0.01"]) == 2 for r in rows)
     with pytest.raises(ValueError, match=r"taus \[0.0\] are not allowed"):
         average_ablation.AveragedDistanceEval("GCGHallway-v0", 60, 1, 0, taus=(0.0,))
     with pytest.raises(ValueError, match="run it without --average-tau"):
