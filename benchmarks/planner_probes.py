@@ -141,6 +141,13 @@ def with_action_costs(score: Callable[..., th.Tensor], steer: float, smooth: flo
     return costed
 
 
+def segment_lengths(text: str) -> tuple[int, ...]:
+    """``"2-2-4-8"`` -> (2, 2, 4, 8); a ValueError naming ``text`` if it is not such a list."""
+    if not all(n.isdigit() for n in text.split("-")):
+        raise ValueError(f"seg={text!r}: expected segment lengths joined by '-', e.g. 2-2-4-8")
+    return tuple(int(n) for n in text.split("-"))
+
+
 def configurer(model: GCG) -> Callable[[str], None]:
     """Sets ``model``'s planner and objective for each variant."""
     policy = model.policy
@@ -158,7 +165,7 @@ def configurer(model: GCG) -> Callable[[str], None]:
             sobol=parts.get("sobol") == "1",
             topk=int(parts.get("topk", 8)) if parts.get("select") == "topk" else 0,
             robust=float(parts.get("robust", 0.0)),
-            segments=tuple(int(n) for n in parts["seg"].split("-")) if "seg" in parts else (),
+            segments=segment_lengths(parts["seg"]) if "seg" in parts else (),
         )
         policy.__dict__.pop("score_sequences", None)  # back to the class's objective
         if "obj" in parts:

@@ -254,6 +254,8 @@ def test_planner_probes_select_score_and_run(tmp_path):
     th.testing.assert_close(policy.score_sequences(state, seqs), plain - cost)
     planner_probes.configurer(model)("base")
     th.testing.assert_close(policy.score_sequences(state, seqs), plain)
+    with pytest.raises(ValueError, match="seg='4-x': expected segment lengths joined by '-'"):
+        planner_probes.configurer(model)("seg=4-x")
     with pytest.raises(ValueError, match=r"unknown keys \['kk'\]"):
         planner_probes.configurer(model)("kk=3")
     rows = planner_probes.main(
