@@ -16,6 +16,9 @@ comma-separated ``key=value`` changes to it:
   in every action entry (clipped to [-1, 1]): 3 K rollouts.
 - ``seg=L1-L2-...``: piecewise-constant candidates with these segment lengths (summing to H),
   e.g. ``seg=2-2-4-8``: fine steps first, coarse ones later; overrides ``hold``.
+- ``holds=N1-N2-...``: one candidate set of K sequences split evenly among these holds (the
+  first gets the remainder), e.g. ``holds=2-4``: K / 2 held 2 steps and K / 2 held 4, so the
+  model picks the hold per step; overrides ``hold``.
 - ``steer=W``: subtract ``W`` times the mean absolute action over the H steps (a preference
   for going straight where the collision estimates tie); ``smooth=W``: subtract ``W`` times the
   mean absolute change between consecutive actions of a sequence.
@@ -38,7 +41,7 @@ from benchmarks.eval_planners import run
 from gcg_agent import GCG
 from gcg_agent.planners import RandomShooting, ScoreFn
 
-KEYS = ("hold", "k", "obj", "sobol", "select", "topk", "robust", "steer", "smooth", "seg")
+KEYS = ("hold", "k", "obj", "sobol", "select", "topk", "robust", "steer", "smooth", "seg", "holds")
 
 
 class ProbePlanner(RandomShooting):
@@ -47,6 +50,8 @@ class ProbePlanner(RandomShooting):
     :param sobol: draw the candidates from a scrambled Sobol sequence (seed 0).
     :param topk: execute the mean of the ``topk`` best sequences (0: the best one).
     :param robust: score shift D for the worst-of-three score (0: off).
+    :param segments: piecewise-constant candidates with these segment lengths (steps).
+    :param holds: split the ``num_samples`` candidates evenly among these holds (steps).
     """
 
     def __init__(
@@ -59,13 +64,17 @@ class ProbePlanner(RandomShooting):
         topk: int = 0,
         robust: float = 0.0,
         segments: tuple[int, ...] = (),
+        holds: tuple[int, ...] = (),
     ) -> None:
         super().__init__(action_space, horizon, num_samples, hold)
         if self.discrete:
             raise ValueError("planner probes need a Box action space")
         if segments and (sum(segments) != horizon or min(segments) < 1):
             raise ValueError(f"seg={segments}: positive lengths summing to H = {horizon} needed")
+        if holds and (min(holds) < 1 or len(holds) > num_samples):
+            raise ValueError(f"holds={holds}: 1 to K = {num_samples} holds of at least 1 step")
         self.sobol, self.topk, self.robust, self.segments = sobol, topk, robust, segments
+        self.holds = holds
 
     def plan(
         self,
@@ -86,6 +95,12 @@ class ProbePlanner(RandomShooting):
             draws = th.rand(shape, generator=generator, device=device) * 2.0 - 1.0
             lengths = th.tensor(self.segments, device=device)
             candidates = draws.repeat_interleave(lengths, dim=-2)
+        elif self.holds:
+            counts = [self.num_samples // len(self.holds)] * len(self.holds)
+            counts[0] += self.num_samples - sum(counts)
+            pairs = zip(counts, self.holds, strict=True)
+            parts = [self.uniform((1, n), generator, device, hold) for n, hold in pairs]
+            candidates = th.cat(parts, dim=1)
         else:
             candidates = self.uniform((1, self.num_samples), generator, device, self.hold)
         candidates = candidates.expand(batch, *candidates.shape[1:])
@@ -141,10 +156,11 @@ def with_action_costs(score: Callable[..., th.Tensor], steer: float, smooth: flo
     return costed
 
 
-def segment_lengths(text: str) -> tuple[int, ...]:
-    """``"2-2-4-8"`` -> (2, 2, 4, 8); a ValueError naming ``text`` if it is not such a list."""
+def step_counts(key: str, text: str) -> tuple[int, ...]:
+    """``"2-2-4-8"`` -> (2, 2, 4, 8); a ValueError naming ``key`` and ``text`` if it is not such
+    a list (``key`` is the variant key it came with: ``seg`` or ``holds``)."""
     if not all(n.isdigit() for n in text.split("-")):
-        raise ValueError(f"seg={text!r}: expected segment lengths joined by '-', e.g. 2-2-4-8")
+        raise ValueError(f"{key}={text!r}: expected step counts joined by '-', e.g. 2-2-4-8")
     return tuple(int(n) for n in text.split("-"))
 
 
@@ -165,7 +181,8 @@ def configurer(model: GCG) -> Callable[[str], None]:
             sobol=parts.get("sobol") == "1",
             topk=int(parts.get("topk", 8)) if parts.get("select") == "topk" else 0,
             robust=float(parts.get("robust", 0.0)),
-            segments=segment_lengths(parts["seg"]) if "seg" in parts else (),
+            segments=step_counts("seg", parts["seg"]) if "seg" in parts else (),
+            holds=step_counts("holds", parts["holds"]) if "holds" in parts else (),
         )
         policy.__dict__.pop("score_sequences", None)  # back to the class's objective
         if "obj" in parts:

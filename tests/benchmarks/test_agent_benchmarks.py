@@ -235,6 +235,15 @@ def test_planner_probes_select_score_and_run(tmp_path):
     assert len(best[0, 1:4].unique()) == 1 and len(best[0, 4:].unique()) == 1
     with pytest.raises(ValueError, match=r"seg=\(2, 2\): positive lengths summing to H = 8"):
         planner_probes.ProbePlanner(box, 8, 32, 1, segments=(2, 2))
+    mixed = planner_probes.ProbePlanner(box, 8, 7, 1, holds=(2, 4))
+    seen = []
+    mixed.plan(lambda c: seen.append(c) or c[..., 0].sum(dim=-1), 1, gen, cpu)
+    held2, held4 = seen[0][0, :4, :, 0], seen[0][0, 4:, :, 0]  # 4 + 3 of the 7 candidates
+    assert (held2[:, ::2] == held2[:, 1::2]).all() and (held2[:, 0] != held2[:, 2]).all()
+    assert (held4 == held4[:, [0, 0, 0, 0, 4, 4, 4, 4]]).all()
+    assert (held4[:, 0] != held4[:, 4]).all()
+    with pytest.raises(ValueError, match=r"holds=\(0, 4\): 1 to K = 7 holds of at least 1"):
+        planner_probes.ProbePlanner(box, 8, 7, 1, holds=(0, 4))
     model = GCG("CnnPolicy", "GCGHallway-v0", num_samples=8, learning_starts=10, seed=0)
     model.learn(30)
     model.save(tmp_path / "m")
@@ -254,16 +263,16 @@ def test_planner_probes_select_score_and_run(tmp_path):
     th.testing.assert_close(policy.score_sequences(state, seqs), plain - cost)
     planner_probes.configurer(model)("base")
     th.testing.assert_close(policy.score_sequences(state, seqs), plain)
-    with pytest.raises(ValueError, match="seg='4-x': expected segment lengths joined by '-'"):
+    with pytest.raises(ValueError, match="seg='4-x': expected step counts joined by '-'"):
         planner_probes.configurer(model)("seg=4-x")
     with pytest.raises(ValueError, match=r"unknown keys \['kk'\]"):
         planner_probes.configurer(model)("kk=3")
     rows = planner_probes.main(
         [str(tmp_path / "m.zip"), "--variants", "base", "obj=first4,k=16", "robust=0.2,k=16",
-         "seg=4-4-8,k=16,steer=0.1", "--episodes", "1"]
+         "seg=4-4-8,k=16,steer=0.1", "holds=2-4,k=16", "--episodes", "1"]
     )  # fmt: skip
     assert [r["variant"] for r in rows] == [
-        "base", "obj=first4,k=16", "robust=0.2,k=16", "seg=4-4-8,k=16,steer=0.1"
+        "base", "obj=first4,k=16", "robust=0.2,k=16", "seg=4-4-8,k=16,steer=0.1", "holds=2-4,k=16"
     ]  # fmt: skip
     assert all(r["mean_distance"] > 0 for r in rows)
 
