@@ -18,7 +18,7 @@ comma-separated ``key=value`` changes to it:
   e.g. ``seg=2-2-4-8``: fine steps first, coarse ones later; overrides ``hold``.
 - ``holds=N1-N2-...``: one candidate set of K sequences split evenly among these holds (the
   first gets the remainder), e.g. ``holds=2-4``: K / 2 held 2 steps and K / 2 held 4, so the
-  model picks the hold per step; overrides ``hold``.
+  model picks the hold in each plan; overrides ``hold``.
 - ``steer=W``: subtract ``W`` times the mean absolute action over the H steps (a preference
   for going straight where the collision estimates tie); ``smooth=W``: subtract ``W`` times the
   mean absolute change between consecutive actions of a sequence.
