@@ -71,6 +71,11 @@ class ProbePlanner(RandomShooting):
             raise ValueError("planner probes need a Box action space")
         if segments and (sum(segments) != horizon or min(segments) < 1):
             raise ValueError(f"seg={segments}: positive lengths summing to H = {horizon} needed")
+        if sobol + bool(segments) + bool(holds) > 1:
+            raise ValueError(
+                f"sobol={sobol}, seg={segments}, holds={holds}: each sets the whole candidate "
+                "set, give at most one"
+            )
         if holds and (min(holds) < 1 or len(holds) > num_samples):
             raise ValueError(f"holds={holds}: 1 to K = {num_samples} holds of at least 1 step")
         self.sobol, self.topk, self.robust, self.segments = sobol, topk, robust, segments

@@ -244,6 +244,8 @@ def test_planner_probes_select_score_and_run(tmp_path):
     assert (held4[:, 0] != held4[:, 4]).all()
     with pytest.raises(ValueError, match=r"holds=\(0, 4\): 1 to K = 7 holds of at least 1"):
         planner_probes.ProbePlanner(box, 8, 7, 1, holds=(0, 4))
+    with pytest.raises(ValueError, match=r"seg=\(4, 4\), holds=\(2, 4\): each sets the whole"):
+        planner_probes.ProbePlanner(box, 8, 7, 1, segments=(4, 4), holds=(2, 4))
     model = GCG("CnnPolicy", "GCGHallway-v0", num_samples=8, learning_starts=10, seed=0)
     model.learn(30)
     model.save(tmp_path / "m")
