@@ -1,12 +1,15 @@
 """Planner ablation at evaluation time: one trained GCG model, several planners.
 
 Loads a saved GCG model and evaluates its deterministic policy on the same episodes with each
-planner setting, so the differences come from the planner alone (the weights are fixed).
+planner setting, so the differences come from the planner alone (the weights are fixed). A
+variant may end in ``@bfloat16`` to score its sequences in that precision
+(``GCGPolicy.planning_dtype``; without the suffix, float32).
 
 Usage::
 
     python -m benchmarks.eval_planners results/learn_gcg/model_seed_0.zip \\
         --variants random_shooting:256 random_shooting:1024 hold:4 cem:256 --eval-seed 10000
+    python -m benchmarks.eval_planners MODEL --variants hold:2 hold:2@bfloat16
 """
 
 from __future__ import annotations
@@ -109,7 +112,12 @@ def run(
 
 def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
     def configurer(model: GCG) -> Callable[[str], None]:
-        return lambda variant: setattr(model.policy, "planner", planner_of(variant, model))
+        def configure(variant: str) -> None:
+            planner, _, dtype = variant.partition("@")
+            model.policy.planner = planner_of(planner, model)
+            model.policy.planning_dtype = dtype or "float32"
+
+        return configure
 
     return run(argv, __doc__.split("\n\n")[0], "random_shooting:256", configurer)
 

@@ -4,11 +4,15 @@ Times ``model.predict(obs, deterministic=True)`` for one GCGHallway-v0 observati
 image, score K action sequences of H steps, pick the best), counts the floating-point operations
 of the model from its layer sizes, and in the same run measures the machine's fp32 matmul peak
 (best of several 1024^3 matrix products) and a plain ``nn.LSTM`` over the same K x H inputs.
+With ``--planning-dtype bfloat16`` the policy scores the sequences in bfloat16 and the fraction
+of the peak is taken against the bfloat16 matmul peak of the same run (the float32 one is
+reported too).
 
 Usage::
 
     python -m benchmarks.planner_latency                      # K = 4096, H = 16
     python -m benchmarks.planner_latency --num-samples 1024 --repeats 5
+    python -m benchmarks.planner_latency --planning-dtype bfloat16
 """
 
 from __future__ import annotations
@@ -29,7 +33,7 @@ from torch import nn
 import gcg_envs
 from benchmarks.options import require_positive
 from gcg_agent import GCG
-from gcg_agent.policies import GCGModel
+from gcg_agent.policies import PLANNING_DTYPES, GCGModel
 
 
 def _linears(module: nn.Module) -> list[nn.Linear]:
@@ -75,9 +79,9 @@ def best_ms(fn, repeats: int, warmup: int = 2) -> tuple[float, list[float]]:
     return statistics.median(times), times
 
 
-def matmul_peak(size: int = 1024, repeats: int = 10) -> float:
-    """fp32 matmul FLOP/s, best of ``repeats`` (size^3 products)."""
-    a, b = th.randn(size, size), th.randn(size, size)
+def matmul_peak(size: int = 1024, repeats: int = 10, dtype: th.dtype = th.float32) -> float:
+    """Matmul FLOP/s in ``dtype``, best of ``repeats`` (size^3 products)."""
+    a, b = th.randn(size, size, dtype=dtype), th.randn(size, size, dtype=dtype)
     best = min(best_ms(lambda: a @ b, repeats)[1])
     return 2.0 * size**3 / (best / 1e3)
 
@@ -109,6 +113,12 @@ def main(argv: list[str] | None = None) -> dict:
         help="score up to this many sequences with nn.LSTM's fused kernel, more with the "
         "chunked cell loop (default: GCGModel.fused_rows; 0: always the loop)",
     )
+    parser.add_argument(
+        "--planning-dtype",
+        choices=PLANNING_DTYPES,
+        default="float32",
+        help="precision of the sequence scoring (GCGPolicy's planning_dtype)",
+    )
     parser.add_argument("--json", type=Path)
     args = parser.parse_args(argv)
     require_positive(parser, args, ("num_samples", "horizon", "repeats", "threads"))
@@ -117,7 +127,13 @@ def main(argv: list[str] | None = None) -> dict:
     th.set_num_threads(args.threads)
     env = gym.make(args.env)
     model = GCG(
-        "CnnPolicy", env, horizon=args.horizon, num_samples=args.num_samples, device="cpu", seed=0
+        "CnnPolicy",
+        env,
+        horizon=args.horizon,
+        num_samples=args.num_samples,
+        device="cpu",
+        seed=0,
+        policy_kwargs={"planning_dtype": args.planning_dtype},
     )
     obs, _ = env.reset(seed=0)
     net = model.policy.model
@@ -127,7 +143,8 @@ def main(argv: list[str] | None = None) -> dict:
     obs_tensor = model.policy.obs_to_tensor(obs)[0][0]
     flops = plan_flops(net, args.num_samples, args.horizon, values=False)
     flops += encoder_flops(net, obs_tensor)
-    peak = matmul_peak()
+    peak_fp32 = matmul_peak()
+    peak = peak_fp32 if args.planning_dtype == "float32" else matmul_peak(dtype=th.bfloat16)
     lstm = nn.LSTM(net.rnn.input_size, net.rnn_units, batch_first=True)
     inputs = th.randn(args.num_samples, args.horizon, net.rnn.input_size)
     with th.inference_mode():
@@ -140,26 +157,32 @@ def main(argv: list[str] | None = None) -> dict:
         "num_samples": args.num_samples,
         "horizon": args.horizon,
         "fused_rows": net.fused_rows,
+        "planning_dtype": args.planning_dtype,
         "plan_ms_median": plan_ms,
         "plan_ms_runs": plan_runs,
         "plan_gflop": flops / 1e9,
         "achieved_gflops": achieved / 1e9,
-        "matmul_peak_gflops": peak / 1e9,
+        "matmul_peak_gflops": peak_fp32 / 1e9,
+        "matmul_peak_bf16_gflops": None if peak is peak_fp32 else peak / 1e9,
         "fraction_of_peak": achieved / peak,
+        "fraction_of_fp32_peak": achieved / peak_fp32,
         "plain_lstm_ms": lstm_ms,
         "gcg_nav": gcg_envs.__version__,
         "torch": th.__version__,
     }
     print_header("planner_latency", args.threads, argv)
     print(
-        "| K | H | ms per plan (median) | GFLOP per plan | achieved GFLOP/s | matmul peak "
-        "GFLOP/s | fraction of peak | plain nn.LSTM ms |"
+        "| K | H | dtype | ms per plan (median) | GFLOP per plan | achieved GFLOP/s | matmul "
+        "peak GFLOP/s (that dtype) | fraction of peak | plain nn.LSTM ms (float32) |"
     )
-    print("|---:|---:|---:|---:|---:|---:|---:|---:|")
+    print("|---:|---:|---|---:|---:|---:|---:|---:|---:|")
     print(
-        f"| {args.num_samples} | {args.horizon} | {plan_ms:.1f} | {flops / 1e9:.2f} | "
-        f"{achieved / 1e9:.1f} | {peak / 1e9:.1f} | {achieved / peak:.0%} | {lstm_ms:.1f} |"
+        f"| {args.num_samples} | {args.horizon} | {args.planning_dtype} | {plan_ms:.1f} | "
+        f"{flops / 1e9:.2f} | {achieved / 1e9:.1f} | {peak / 1e9:.1f} | {achieved / peak:.0%} | "
+        f"{lstm_ms:.1f} |"
     )
+    if args.planning_dtype != "float32":
+        print(f"# float32 matmul peak {peak_fp32 / 1e9:.1f} GFLOP/s: {achieved / peak_fp32:.0%}")
     if args.json:
         args.json.write_text(json.dumps(result, indent=2))
     return result

@@ -31,12 +31,15 @@ from gcg_agent.lstm_step import fused_lstm_weights, lstm_step
 from gcg_agent.planners import Planner, make_planner
 from gcg_agent.uncertainty import GCGEnsemble, SpeedCost, risk_estimates
 
-__all__ = ["OBJECTIVES", "CnnPolicy", "GCGModel", "GCGPolicy", "MlpPolicy"]
+__all__ = ["OBJECTIVES", "PLANNING_DTYPES", "CnnPolicy", "GCGModel", "GCGPolicy", "MlpPolicy"]
 
 _TORCH_VERSION = tuple(int(part) for part in th.__version__.split(".")[:2])
 
 #: Planning objectives: what a sequence's score is made of.
 OBJECTIVES = ("collision", "value", "hybrid")
+
+#: Precisions the planner may score its K sequences in (see ``GCGPolicy``'s ``planning_dtype``).
+PLANNING_DTYPES = ("float32", "bfloat16")
 
 
 class GCGModel(nn.Module):
@@ -147,6 +150,29 @@ class GCGModel(nn.Module):
                 b_hat[start:stop] = self.b_head(flat).view(horizon, rows).t()
         return y_hat, b_hat
 
+    @th.no_grad()
+    def rollout_time_major(
+        self, h0: th.Tensor, c0: th.Tensor, actions: th.Tensor, values: bool = True
+    ) -> tuple[th.Tensor, th.Tensor | None]:
+        """:meth:`rollout` through ``nn.LSTM``'s fused kernel in time-major order, for every
+        sequence: the embedding, the kernel and the heads work on (H, N, ...) tensors, which
+        saves the two transposes of ``batch_first`` (0.92x the time of the batch-first kernel
+        in bfloat16 at K = 4096). The planner's path under ``planning_dtype="bfloat16"``.
+        ``h0``/``c0`` (1, U) or (N, U); y_hat and b_hat (N, H), b_hat None unless ``values``.
+        """
+        rnn, units = self.rnn, self.rnn_units
+        n, horizon = actions.shape[:2]
+        steps = actions.transpose(0, 1).reshape(horizon * n, -1)
+        if self.n_actions:
+            steps = nn.functional.one_hot(steps[:, 0].long(), self.n_actions).float()
+        embedded = self.action_net(steps).view(horizon, n, -1)
+        state = (h0.expand(n, units)[None], c0.expand(n, units)[None])
+        weights = [rnn.weight_ih_l0, rnn.weight_hh_l0, rnn.bias_ih_l0, rnn.bias_hh_l0]
+        out = th.lstm(embedded, state, weights, True, 1, 0.0, False, False, False)[0]
+        flat = out.view(horizon * n, units)
+        y_hat = self.y_head(flat).view(horizon, n).t()
+        return y_hat, self.b_head(flat).view(horizon, n).t() if values else None
+
     def unroll(
         self, h0: th.Tensor, c0: th.Tensor, actions: th.Tensor
     ) -> tuple[th.Tensor, th.Tensor]:
@@ -205,6 +231,13 @@ class GCGPolicy(BasePolicy):
     :param speed_cost: plan with the speed-dependent cost of
         :class:`~gcg_agent.uncertainty.SpeedCost` (a dict of its fields) instead of minus the
         summed collision probability; needs a Box action whose second entry is the speed.
+    :param planning_dtype: precision of the sequence scoring at planning time: ``"float32"``
+        (default) or ``"bfloat16"``, which runs the action embedding, the LSTM and the heads
+        under ``torch.autocast`` (the observation encoder and the objective stay float32) and
+        sends every sequence through ``nn.LSTM``'s fused kernel. On CPUs with AMX (Intel Xeon
+        Sapphire Rapids and later) that cuts a K = 4096 plan's time by about a third; on CPUs
+        without bfloat16 matrix units it is slower. Exploration plans use it too; gradient
+        steps are always float32. Not for ensembles.
     """
 
     def __init__(
@@ -238,6 +271,7 @@ class GCGPolicy(BasePolicy):
         risk_lambda: float = 0.0,
         risk_const: float = 0.0,
         speed_cost: dict[str, Any] | None = None,
+        planning_dtype: str = "float32",
     ) -> None:
         if features_extractor_class is NatureCNN and features_extractor_kwargs is None:
             features_extractor_kwargs = {"features_dim": 256}
@@ -270,6 +304,7 @@ class GCGPolicy(BasePolicy):
                 f"{action_space}"
             )
         self.ensemble_size, self.dropout, self.mc_samples = ensemble_size, dropout, mc_samples
+        self.planning_dtype = planning_dtype
         self.risk_lambda, self.risk_const = risk_lambda, risk_const
         self.speed_cost = None if speed_cost is None else dict(speed_cost)
         self.cost = None if speed_cost is None else SpeedCost.from_kwargs(self.speed_cost)
@@ -307,6 +342,26 @@ class GCGPolicy(BasePolicy):
         if self.ensemble_size == 1 and not self.dropout:
             return member()
         return GCGEnsemble([member() for _ in range(self.ensemble_size)], self.dropout)
+
+    @property
+    def planning_dtype(self) -> str:
+        """Precision of the sequence scoring, one of :data:`PLANNING_DTYPES`. Settable, also
+        on a loaded model (``model.policy.planning_dtype = "bfloat16"``)."""
+        return self._planning_dtype
+
+    @planning_dtype.setter
+    def planning_dtype(self, value: str) -> None:
+        if value not in PLANNING_DTYPES:
+            raise ValueError(
+                f"planning_dtype = {value!r} is not known: must be one of {list(PLANNING_DTYPES)}"
+            )
+        if value != "float32" and (self.ensemble_size > 1 or self.dropout):
+            raise ValueError(
+                f"planning_dtype = {value!r} scores one model's rollout, but ensemble_size = "
+                f"{self.ensemble_size} and dropout = {self.dropout} make an ensemble: use "
+                "planning_dtype='float32'"
+            )
+        self._planning_dtype = value
 
     @property
     def uses_estimates(self) -> bool:
@@ -375,6 +430,7 @@ class GCGPolicy(BasePolicy):
             risk_lambda=self.risk_lambda,
             risk_const=self.risk_const,
             speed_cost=self.speed_cost,
+            planning_dtype=self.planning_dtype,
         )
         return data
 
@@ -463,7 +519,13 @@ class GCGPolicy(BasePolicy):
         batch, k = candidates.shape[:2]
         h0, c0 = state if batch == 1 else (s.repeat_interleave(k, dim=0) for s in state)
         flat = candidates.reshape(batch * k, *candidates.shape[2:])
-        return model.rollout(h0, c0, flat, values=values)
+        if self.planning_dtype == "float32":
+            return model.rollout(h0, c0, flat, values=values)
+        # In bfloat16, nn.LSTM's fused (oneDNN) kernel beats the chunked cell loop at every K:
+        # 16.6-20.8 against 29.7-31.5 ms at K = 4096 on a 2-core Xeon with AMX.
+        with th.autocast(flat.device.type, dtype=th.bfloat16):
+            y_hat, b_hat = model.rollout_time_major(h0, c0, flat, values=values)
+        return y_hat.float(), None if b_hat is None else b_hat.float()
 
     def score_sequences(
         self,

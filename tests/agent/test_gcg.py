@@ -236,6 +236,14 @@ def test_nan_loss_stops_with_a_clear_error_and_keeps_the_weights(tmp_path, monke
         ({"replan_interval": 17}, "[1, horizon = 16]"),
         ({"replan_interval": True}, "replan_interval = True is not allowed"),
         ({"replan_interval": 2.0}, "replan_interval = 2.0 is not allowed"),
+        (
+            {"policy_kwargs": {"planning_dtype": "float16"}},
+            "planning_dtype = 'float16' is not known: must be one of ['float32', 'bfloat16']",
+        ),
+        (
+            {"ensemble_size": 2, "policy_kwargs": {"planning_dtype": "bfloat16"}},
+            "ensemble_size = 2 and dropout = 0.0 make an ensemble",
+        ),
     ],
 )
 def test_bad_arguments_are_clear_errors(kwargs, fragment):
@@ -290,6 +298,58 @@ def test_planning_rollout_equals_the_training_unroll(env_id, fused_rows):
     y, b = net.rollout(hs, cs, actions, values=False, chunk=64, fused_rows=fused_rows)
     th.testing.assert_close(y, y_ref, atol=1e-5, rtol=1e-5)
     assert b is None
+
+
+@pytest.mark.parametrize("env_id", ["GCGHallway-v0", "GCGHallwayDiscrete-v0"])
+def test_time_major_rollout_equals_the_training_unroll(env_id):
+    """The bfloat16 planner's path, run in float32, gives nn.LSTM's batch-first outputs."""
+    env = gym.make(env_id)
+    net = tiny(env).policy.model
+    th.manual_seed(0)
+    actions = (
+        th.randint(0, 3, (300, 16, 1)).float()
+        if env_id.endswith("Discrete-v0")
+        else th.rand(300, 16, 1) * 2 - 1
+    )
+    for h0, c0 in ((th.randn(1, 64), th.randn(1, 64)), (th.randn(300, 64), th.randn(300, 64))):
+        with th.no_grad():
+            y_ref, b_ref = net.unroll(h0.expand(300, 64), c0.expand(300, 64), actions)
+        y, b = net.rollout_time_major(h0, c0, actions)
+        th.testing.assert_close(y, y_ref, atol=1e-5, rtol=1e-5)
+        th.testing.assert_close(b, b_ref, atol=1e-5, rtol=1e-5)
+        assert net.rollout_time_major(h0, c0, actions, values=False)[1] is None
+
+
+@pytest.mark.parametrize("env_id", ["GCGHallway-v0", "GCGHallwayDiscrete-v0"])
+def test_bfloat16_planning_scores_close_to_float32_and_is_saved(env_id, tmp_path):
+    """``planning_dtype="bfloat16"`` really scores in bfloat16 (not bit-equal to float32, but
+    within its rounding), returns float32 scores, stays deterministic and survives save/load;
+    the setter switches a loaded model and checks its value."""
+    env = gym.make(env_id)
+    model = tiny(env, num_samples=600, policy_kwargs={"planning_dtype": "bfloat16"}).learn(60)
+    policy = model.policy
+    obs, _ = env.reset(seed=1)
+    obs_tensor = policy.obs_to_tensor(obs)[0]
+    state = policy.encode(obs_tensor)
+    candidates = policy.planner.uniform((1, 600), policy.generator(True), policy.device)
+    y_bf16 = policy.rollout_candidates(state, candidates, policy.model, values=True)
+    policy.planning_dtype = "float32"
+    y_fp32 = policy.rollout_candidates(state, candidates, policy.model, values=True)
+    policy.planning_dtype = "bfloat16"
+    for low, full in zip(y_bf16, y_fp32, strict=True):
+        assert low.dtype == th.float32 and low.shape == full.shape == (600, 16)
+        assert not th.equal(low, full)
+        th.testing.assert_close(low, full, atol=5e-3, rtol=0.0)
+    first, _ = model.predict(obs, deterministic=True)
+    np.testing.assert_array_equal(model.predict(obs, deterministic=True)[0], first)
+    model.save(tmp_path / "gcg")
+    loaded = GCG.load(tmp_path / "gcg", env=env, device="cpu")
+    assert loaded.policy.planning_dtype == "bfloat16"
+    np.testing.assert_array_equal(loaded.predict(obs, deterministic=True)[0], first)
+    loaded.policy.planning_dtype = "float32"
+    with pytest.raises(ValueError, match=re.escape("planning_dtype = 'half' is not known")):
+        loaded.policy.planning_dtype = "half"
+    assert loaded.policy.planning_dtype == "float32"
 
 
 @pytest.mark.parametrize("env_id", ["GCGHallway-v0", "GCGHallwayDiscrete-v0"])

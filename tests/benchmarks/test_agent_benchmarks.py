@@ -35,7 +35,17 @@ def test_planner_latency_reports_ms_flops_and_peak(tmp_path, capsys):
     assert result["plan_gflop"] > expected  # plus the encoder
     saved = json.loads(out.read_text())
     assert saved["num_samples"] == 64 and saved["fused_rows"] == 512
-    assert "| 64 | 4 |" in capsys.readouterr().out
+    assert saved["planning_dtype"] == "float32" and saved["matmul_peak_bf16_gflops"] is None
+    assert "| 64 | 4 | float32 |" in capsys.readouterr().out
+
+
+def test_planner_latency_in_bfloat16_compares_with_the_bfloat16_peak(capsys):
+    args = ["--num-samples", "32", "--horizon", "2", "--repeats", "1", "--threads", "1"]
+    result = planner_latency.main([*args, "--planning-dtype", "bfloat16"])
+    assert result["planning_dtype"] == "bfloat16" and result["matmul_peak_bf16_gflops"] > 0
+    ratio = result["fraction_of_fp32_peak"] / result["fraction_of_peak"]
+    assert ratio == pytest.approx(result["matmul_peak_bf16_gflops"] / result["matmul_peak_gflops"])
+    assert "| 32 | 2 | bfloat16 |" in capsys.readouterr().out
 
 
 def test_planner_latency_can_time_the_chunked_loop_and_rejects_negative_rows(capsys):
@@ -114,11 +124,35 @@ def test_eval_planners_scores_one_model_with_each_planner(tmp_path):
     model.save(tmp_path / "m")
     rows = eval_planners.main(
         [str(tmp_path / "m.zip"), "--variants", "random_shooting:4", "hold:2", "cem:8",
-         "--episodes", "1", "--json", str(tmp_path / "rows.json")]
+         "hold:2@bfloat16", "--episodes", "1", "--json", str(tmp_path / "rows.json")]
     )  # fmt: skip
-    assert [r["variant"] for r in rows] == ["random_shooting:4", "hold:2", "cem:8"]
+    assert [r["variant"] for r in rows] == [
+        "random_shooting:4",
+        "hold:2",
+        "cem:8",
+        "hold:2@bfloat16",
+    ]
     assert all(r["mean_distance"] > 0 for r in rows)
     assert json.loads((tmp_path / "rows.json").read_text())["rows"][1]["variant"] == "hold:2"
+    with pytest.raises(ValueError, match="planning_dtype = 'fp8' is not known"):
+        eval_planners.main([str(tmp_path / "m.zip"), "--variants", "hold:2@fp8", "--episodes", "1"])
+
+
+def test_planning_precision_compares_the_picks_of_both_precisions(tmp_path, capsys):
+    from benchmarks import planning_precision
+    from gcg_agent import GCG
+
+    model = GCG("CnnPolicy", "GCGHallway-v0", num_samples=8, learning_starts=10, seed=0)
+    model.learn(30)
+    model.save(tmp_path / "m")
+    result = planning_precision.main(
+        [str(tmp_path / "m.zip"), "--num-samples", "600", "--hold", "2", "--steps", "3",
+         "--json", str(tmp_path / "p.json")]
+    )  # fmt: skip
+    assert result["steps"] == 3 and 0 <= result["same_pick"] <= 1
+    assert 0 <= result["regret_mean"] <= result["regret_max"]
+    assert len(json.loads((tmp_path / "p.json").read_text())["rows"]) == 3
+    assert "| 600 | 2 | 3 |" in capsys.readouterr().out
 
 
 def test_planner_of_parses_each_variant_and_names_a_bad_one():
