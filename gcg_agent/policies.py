@@ -521,8 +521,9 @@ class GCGPolicy(BasePolicy):
         flat = candidates.reshape(batch * k, *candidates.shape[2:])
         if self.planning_dtype == "float32":
             return model.rollout(h0, c0, flat, values=values)
-        # In bfloat16, nn.LSTM's fused (oneDNN) kernel beats the chunked cell loop at every K:
-        # 16.6-20.8 against 29.7-31.5 ms at K = 4096 on a 2-core Xeon with AMX.
+        # In bfloat16 nn.LSTM's fused (oneDNN) kernel beats the chunked cell loop: 16.6-20.8
+        # against 29.7-31.5 ms at K = 4096 on a 2-core Xeon with AMX (the kernel is the faster
+        # path at small K in float32 already).
         with th.autocast(flat.device.type, dtype=th.bfloat16):
             y_hat, b_hat = model.rollout_time_major(h0, c0, flat, values=values)
         return y_hat.float(), None if b_hat is None else b_hat.float()

@@ -272,19 +272,21 @@ def test_policy_class_is_exposed():
     assert GCG.policy_aliases["CnnPolicy"] is GCGPolicy
 
 
+def net_and_actions(env_id: str) -> tuple[GCGModel, th.Tensor]:
+    """A tiny model of ``env_id`` and 300 random action sequences of 16 steps in its format."""
+    net = tiny(gym.make(env_id)).policy.model
+    th.manual_seed(0)
+    if env_id.endswith("Discrete-v0"):
+        return net, th.randint(0, 3, (300, 16, 1)).float()
+    return net, th.rand(300, 16, 1) * 2 - 1
+
+
 @pytest.mark.parametrize("fused_rows", [0, 512], ids=["chunked-cells", "fused-lstm"])
 @pytest.mark.parametrize("env_id", ["GCGHallway-v0", "GCGHallwayDiscrete-v0"])
 def test_planning_rollout_equals_the_training_unroll(env_id, fused_rows):
     """Both inference paths (the chunked cell loop, and nn.LSTM's kernel for up to
     ``fused_rows`` sequences) give the same outputs as nn.LSTM's unroll."""
-    env = gym.make(env_id)
-    net = tiny(env).policy.model
-    th.manual_seed(0)
-    actions = (
-        th.randint(0, 3, (300, 16, 1)).float()
-        if env_id.endswith("Discrete-v0")
-        else th.rand(300, 16, 1) * 2 - 1
-    )
+    net, actions = net_and_actions(env_id)
     h0, c0 = th.randn(1, 64), th.randn(1, 64)
     with th.no_grad():
         y_ref, b_ref = net.unroll(h0.expand(300, 64), c0.expand(300, 64), actions)
@@ -303,14 +305,7 @@ def test_planning_rollout_equals_the_training_unroll(env_id, fused_rows):
 @pytest.mark.parametrize("env_id", ["GCGHallway-v0", "GCGHallwayDiscrete-v0"])
 def test_time_major_rollout_equals_the_training_unroll(env_id):
     """The bfloat16 planner's path, run in float32, gives nn.LSTM's batch-first outputs."""
-    env = gym.make(env_id)
-    net = tiny(env).policy.model
-    th.manual_seed(0)
-    actions = (
-        th.randint(0, 3, (300, 16, 1)).float()
-        if env_id.endswith("Discrete-v0")
-        else th.rand(300, 16, 1) * 2 - 1
-    )
+    net, actions = net_and_actions(env_id)
     for h0, c0 in ((th.randn(1, 64), th.randn(1, 64)), (th.randn(300, 64), th.randn(300, 64))):
         with th.no_grad():
             y_ref, b_ref = net.unroll(h0.expand(300, 64), c0.expand(300, 64), actions)
