@@ -236,8 +236,8 @@ class GCGPolicy(BasePolicy):
         under ``torch.autocast`` (the observation encoder and the objective stay float32) and
         sends every sequence through ``nn.LSTM``'s fused kernel. On CPUs with AMX (Intel Xeon
         Sapphire Rapids and later) that cuts a K = 4096 plan's time by about a third; on CPUs
-        without bfloat16 matrix units it is slower. Exploration plans use it too; gradient
-        steps are always float32. Not for ensembles.
+        without bfloat16 matrix units it is slower (measured on CPUs only). Exploration plans
+        use it too; gradient steps are always float32. Not for ensembles.
     """
 
     def __init__(
