@@ -235,9 +235,10 @@ class GCGPolicy(BasePolicy):
         (default) or ``"bfloat16"``, which runs the action embedding, the LSTM and the heads
         under ``torch.autocast`` (the observation encoder and the objective stay float32) and
         sends every sequence through ``nn.LSTM``'s fused kernel. On CPUs with AMX (Intel Xeon
-        Sapphire Rapids and later) that cuts a K = 4096 plan's time by about a third; on CPUs
-        without bfloat16 matrix units it is slower (measured on CPUs only). Exploration plans
-        use it too; gradient steps are always float32. Not for ensembles.
+        Sapphire Rapids and later) that cuts a K = 4096 plan's time by about a third; without
+        bfloat16 matrix units it is about 10x slower (the same CPU limited to AVX2; measured on
+        CPUs only). Exploration plans use it too; gradient steps are always float32. Not for
+        ensembles.
     """
 
     def __init__(
