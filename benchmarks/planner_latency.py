@@ -144,7 +144,8 @@ def main(argv: list[str] | None = None) -> dict:
     flops = plan_flops(net, args.num_samples, args.horizon, values=False)
     flops += encoder_flops(net, obs_tensor)
     peak_fp32 = matmul_peak()
-    peak = peak_fp32 if args.planning_dtype == "float32" else matmul_peak(dtype=th.bfloat16)
+    peak_bf16 = None if args.planning_dtype == "float32" else matmul_peak(dtype=th.bfloat16)
+    peak = peak_fp32 if peak_bf16 is None else peak_bf16
     lstm = nn.LSTM(net.rnn.input_size, net.rnn_units, batch_first=True)
     inputs = th.randn(args.num_samples, args.horizon, net.rnn.input_size)
     with th.inference_mode():
@@ -163,7 +164,7 @@ def main(argv: list[str] | None = None) -> dict:
         "plan_gflop": flops / 1e9,
         "achieved_gflops": achieved / 1e9,
         "matmul_peak_gflops": peak_fp32 / 1e9,
-        "matmul_peak_bf16_gflops": None if peak is peak_fp32 else peak / 1e9,
+        "matmul_peak_bf16_gflops": None if peak_bf16 is None else peak_bf16 / 1e9,
         "fraction_of_peak": achieved / peak,
         "fraction_of_fp32_peak": achieved / peak_fp32,
         "plain_lstm_ms": lstm_ms,
@@ -181,7 +182,7 @@ def main(argv: list[str] | None = None) -> dict:
         f"{flops / 1e9:.2f} | {achieved / 1e9:.1f} | {peak / 1e9:.1f} | {achieved / peak:.0%} | "
         f"{lstm_ms:.1f} |"
     )
-    if args.planning_dtype != "float32":
+    if peak_bf16 is not None:
         print(f"# float32 matmul peak {peak_fp32 / 1e9:.1f} GFLOP/s: {achieved / peak_fp32:.0%}")
     if args.json:
         args.json.write_text(json.dumps(result, indent=2))

@@ -94,6 +94,13 @@ class GCGModel(nn.Module):
         #: and 1.24x at 4096 (``python -m benchmarks.rollout_paths``; ``docs/benchmarks.md``).
         self.fused_rows = 512
 
+    def action_inputs(self, actions: th.Tensor) -> th.Tensor:
+        """The action embedding's inputs for actions (..., A) in the model's action format:
+        one-hot vectors (..., n) for Discrete actions (stored as their index), else unchanged."""
+        if not self.n_actions:
+            return actions
+        return nn.functional.one_hot(actions[..., 0].long(), self.n_actions).float()
+
     def encode(self, features: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
         """Initial LSTM state (h0, c0), each (B, rnn_units), from extracted features (B, F)."""
         h0, c0 = self.initial_state(self.obs_net(features)).chunk(2, dim=-1)
@@ -123,8 +130,7 @@ class GCGModel(nn.Module):
         if n <= (self.fused_rows if fused_rows is None else fused_rows):
             out = self._lstm_outputs(h0.expand(n, units), c0.expand(n, units), actions)
             return self.y_head(out)[..., 0], self.b_head(out)[..., 0] if values else None
-        if self.n_actions:
-            actions = nn.functional.one_hot(actions[..., 0].long(), self.n_actions).float()
+        actions = self.action_inputs(actions)
         weight, bias = fused_lstm_weights(rnn)  # one matmul of [x_t, h] per step
         width = rnn.input_size
         y_hat = th.empty((n, horizon), device=actions.device)
@@ -162,9 +168,7 @@ class GCGModel(nn.Module):
         """
         rnn, units = self.rnn, self.rnn_units
         n, horizon = actions.shape[:2]
-        steps = actions.transpose(0, 1).reshape(horizon * n, -1)
-        if self.n_actions:
-            steps = nn.functional.one_hot(steps[:, 0].long(), self.n_actions).float()
+        steps = self.action_inputs(actions).transpose(0, 1).reshape(horizon * n, -1)
         embedded = self.action_net(steps).view(horizon, n, -1)
         state = (h0.expand(n, units)[None], c0.expand(n, units)[None])
         weights = [rnn.weight_ih_l0, rnn.weight_hh_l0, rnn.bias_ih_l0, rnn.bias_hh_l0]
@@ -182,9 +186,8 @@ class GCGModel(nn.Module):
 
     def _lstm_outputs(self, h0: th.Tensor, c0: th.Tensor, actions: th.Tensor) -> th.Tensor:
         """``nn.LSTM``'s outputs (N, H, U) from (h0, c0) (N, U) over ``actions`` (N, H, A)."""
-        if self.n_actions:
-            actions = nn.functional.one_hot(actions[..., 0].long(), self.n_actions).float()
-        out, _ = self.rnn(self.action_net(actions), (h0[None].contiguous(), c0[None].contiguous()))
+        embedded = self.action_net(self.action_inputs(actions))
+        out, _ = self.rnn(embedded, (h0[None].contiguous(), c0[None].contiguous()))
         return out
 
 

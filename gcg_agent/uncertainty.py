@@ -199,8 +199,7 @@ class GCGEnsemble(nn.Module):
         :return: ``f`` of shape (B, M, n, H).
         """
         first = self.members[0]
-        if self.n_actions:
-            actions = nn.functional.one_hot(actions[..., 0].long(), self.n_actions).float()
+        actions = first.action_inputs(actions)
         members, units = len(self), self.rnn_units
         n, horizon = actions.shape[:2]
         width = first.rnn.input_size
