@@ -139,6 +139,11 @@ def run_seed(
         dropout=args.dropout,
         mc_samples=args.mc_samples,
         risk_lambda=args.risk_lambda,
+        policy_kwargs=(
+            {"optimizer_class": th.optim.AdamW, "optimizer_kwargs": {"weight_decay": wd}}
+            if (wd := args.weight_decay)
+            else None
+        ),
         seed=seed,
         device="cpu",
     )
@@ -212,6 +217,12 @@ def main(argv: list[str] | None = None, make_callback: CallbackFactory = Distanc
         choices=["constant", "linear"],
         default="constant",
         help="linear: decay the learning rate to 0 at the last step",
+    )
+    parser.add_argument(
+        "--weight-decay",
+        type=float,
+        default=0.0,
+        help="train with AdamW and this decoupled weight decay (0: Adam, no decay)",
     )
     parser.add_argument(
         "--average-tau",
@@ -296,6 +307,8 @@ def main(argv: list[str] | None = None, make_callback: CallbackFactory = Distanc
             ActionMirror(gym.make(args.env).action_space, args.augment_mirror)
         except ValueError as error:
             parser.error(f"--augment-mirror: {error}")
+    if not args.weight_decay >= 0.0:
+        parser.error(f"--weight-decay must be 0 or more, got {args.weight_decay}")
     if not 0.0 <= args.collision_fraction <= 1.0:
         parser.error(f"--collision-fraction must be in [0, 1], got {args.collision_fraction}")
     try:

@@ -386,9 +386,10 @@ class GCGPolicy(BasePolicy):
             self.model_average.load_state_dict(self.model.state_dict())
             self.model_average.train(False)
         kwargs = dict(self.optimizer_kwargs)
-        if self.optimizer_class is th.optim.Adam and not {"fused", "foreach"} & set(kwargs):
+        adam = self.optimizer_class in (th.optim.Adam, th.optim.AdamW)
+        if adam and not {"fused", "foreach"} & set(kwargs):
             # One fused kernel for every tensor: 3x faster steps than the per-tensor loop on
-            # CPU (fused CPU Adam needs torch 2.4; before it, one kernel per op for all tensors).
+            # CPU (fused CPU Adam(W) needs torch 2.4; before it, one kernel per op for all).
             kwargs["fused" if _TORCH_VERSION >= (2, 4) else "foreach"] = True
         self.optimizer = self.optimizer_class(self.model.parameters(), lr=lr_schedule(1), **kwargs)
         # Listed once: SB3 switches the mode three times per env step and every gradient step
