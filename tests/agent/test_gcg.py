@@ -379,12 +379,14 @@ def test_batched_evaluation_equals_one_episode_at_a_time():
     assert len(set(batched)) > 1  # the episodes differ: the test compares something
 
 
+@pytest.mark.parametrize("optimizer_class", [th.optim.Adam, th.optim.AdamW])
 @pytest.mark.parametrize(
-    "optimizer_kwargs, fused", [(None, True), ({"foreach": True}, None), ({"fused": False}, False)]
+    "optimizer_kwargs, fused", [({}, True), ({"foreach": True}, None), ({"fused": False}, False)]
 )
-def test_adam_is_fused_unless_the_user_chooses(optimizer_kwargs, fused):
-    policy_kwargs = None if optimizer_kwargs is None else {"optimizer_kwargs": optimizer_kwargs}
+def test_adam_is_fused_unless_the_user_chooses(optimizer_class, optimizer_kwargs, fused):
+    policy_kwargs = {"optimizer_class": optimizer_class, "optimizer_kwargs": optimizer_kwargs}
     model = tiny(gym.make("GCGHallway-v0"), policy_kwargs=policy_kwargs).learn(50)
+    assert type(model.policy.optimizer) is optimizer_class
     assert model.policy.optimizer.defaults["fused"] is fused and model._n_updates > 0
 
 

@@ -205,6 +205,8 @@ def test_learn_gcg_evaluates_with_the_eval_planner_and_trains_with_its_own(monke
         ),
         (["--augment-mirror", "1"], "--augment-mirror: augment_mirror = [1] is not allowed"),
         (["--collision-fraction", "1.5"], "--collision-fraction must be in [0, 1], got 1.5"),
+        (["--weight-decay", "-0.1"], "--weight-decay must be 0 or more, got -0.1"),
+        (["--weight-decay", "nan"], "--weight-decay must be 0 or more, got nan"),
         (["--mc-samples", "0"], "--mc-samples must be a positive integer, got 0"),
         (["--dropout", "1.0"], "dropout = 1.0 is not allowed: must be a number in [0, 1)"),
         (["--mc-samples", "4"], "mc_samples = 4 needs dropout > 0"),
@@ -331,3 +333,13 @@ def test_learn_gcg_trains_and_plans_with_mc_dropout(tmp_path):
     assert model.policy.uses_estimates and model.policy.dropout_scales(True).shape[2] == 3
     settings = json.loads((tmp_path / "seed_0.json").read_text())["settings"]
     assert (settings["dropout"], settings["mc_samples"], settings["risk_lambda"]) == (0.2, 3, 1.5)
+
+
+def test_learn_gcg_trains_with_adamw_and_its_weight_decay(tmp_path):
+    learn_gcg.main(
+        "--seeds 0 --steps 60 --eval-every 60 --eval-episodes 1 --num-samples 8 "
+        f"--learning-starts 40 --weight-decay 0.05 --save --out {tmp_path}".split()
+    )
+    optimizer = GCG.load(tmp_path / "model_seed_0", device="cpu").policy.optimizer
+    assert type(optimizer) is th.optim.AdamW and optimizer.defaults["weight_decay"] == 0.05
+    assert json.loads((tmp_path / "seed_0.json").read_text())["settings"]["weight_decay"] == 0.05
