@@ -136,6 +136,7 @@ def run_seed(
         augment_shift=args.augment_shift,
         augment_mirror=args.augment_mirror,
         replay_buffer_kwargs={"collision_fraction": args.collision_fraction},
+        ensemble_size=args.ensemble_size,
         dropout=args.dropout,
         mc_samples=args.mc_samples,
         risk_lambda=args.risk_lambda,
@@ -252,6 +253,12 @@ def main(argv: list[str] | None = None, make_callback: CallbackFactory = Distanc
         "(SequenceReplayBuffer's collision_fraction, in [0, 1]; 0: uniform windows)",
     )
     parser.add_argument(
+        "--ensemble-size",
+        type=int,
+        default=1,
+        help="bootstrap ensemble of this many collision models (GCG's ensemble_size; 1: one)",
+    )
+    parser.add_argument(
         "--dropout",
         type=float,
         default=0.0,
@@ -268,8 +275,8 @@ def main(argv: list[str] | None = None, make_callback: CallbackFactory = Distanc
         "--risk-lambda",
         type=float,
         default=0.0,
-        help="plan with sigmoid(mean + lambda x std) of the dropout passes' logits "
-        "(GCG's risk_lambda; 0: their mean)",
+        help="plan with sigmoid(mean + lambda x std) of the members' and dropout passes' "
+        "logits (GCG's risk_lambda; 0: their mean)",
     )
     parser.add_argument("--planner", default="random_shooting", choices=["random_shooting", "cem"])
     parser.add_argument("--hold", type=int, default=1, help="random shooting: steps per action")
@@ -295,7 +302,7 @@ def main(argv: list[str] | None = None, make_callback: CallbackFactory = Distanc
         print(plot(args.plot))
         return
     require_positive(
-        parser, args, ("steps", "eval_every", "eval_episodes", "threads", "mc_samples")
+        parser, args, ("steps", "eval_every", "eval_episodes", "threads", "mc_samples", "ensemble_size")
     )
     if args.steps % args.eval_every:
         parser.error(

@@ -208,6 +208,7 @@ def test_learn_gcg_evaluates_with_the_eval_planner_and_trains_with_its_own(monke
         (["--weight-decay", "-0.1"], "--weight-decay must be 0 or more, got -0.1"),
         (["--weight-decay", "nan"], "--weight-decay must be 0 or more, got nan"),
         (["--mc-samples", "0"], "--mc-samples must be a positive integer, got 0"),
+        (["--ensemble-size", "0"], "--ensemble-size must be a positive integer, got 0"),
         (["--dropout", "1.0"], "dropout = 1.0 is not allowed: must be a number in [0, 1)"),
         (["--mc-samples", "4"], "mc_samples = 4 needs dropout > 0"),
         (["--risk-lambda", "-1", "--dropout", "0.1"], "risk_lambda = -1.0 is not allowed"),
@@ -343,3 +344,15 @@ def test_learn_gcg_trains_with_adamw_and_its_weight_decay(tmp_path):
     optimizer = GCG.load(tmp_path / "model_seed_0", device="cpu").policy.optimizer
     assert type(optimizer) is th.optim.AdamW and optimizer.defaults["weight_decay"] == 0.05
     assert json.loads((tmp_path / "seed_0.json").read_text())["settings"]["weight_decay"] == 0.05
+
+
+def test_learn_gcg_trains_and_plans_with_a_bootstrap_ensemble_and_its_average(tmp_path):
+    learn_gcg.main(
+        "--seeds 0 --steps 60 --eval-every 60 --eval-episodes 1 --num-samples 8 "
+        f"--learning-starts 40 --ensemble-size 2 --average-tau 0.01 --save --out {tmp_path}".split()
+    )
+    policy = GCG.load(tmp_path / "model_seed_0", device="cpu").policy
+    assert len(policy.model) == len(policy.model_average) == 2 and policy.uses_estimates
+    online, average = policy.model.state_dict(), policy.model_average.state_dict()
+    assert any(not th.equal(online[name], average[name]) for name in online)
+    assert json.loads((tmp_path / "seed_0.json").read_text())["settings"]["ensemble_size"] == 2
