@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import datetime as dt
 import json
+import math
 import os
 import platform
 import time
@@ -302,7 +303,9 @@ def main(argv: list[str] | None = None, make_callback: CallbackFactory = Distanc
         print(plot(args.plot))
         return
     require_positive(
-        parser, args, ("steps", "eval_every", "eval_episodes", "threads", "mc_samples", "ensemble_size")
+        parser,
+        args,
+        ("steps", "eval_every", "eval_episodes", "threads", "mc_samples", "ensemble_size"),
     )
     if args.steps % args.eval_every:
         parser.error(
@@ -314,8 +317,8 @@ def main(argv: list[str] | None = None, make_callback: CallbackFactory = Distanc
             ActionMirror(gym.make(args.env).action_space, args.augment_mirror)
         except ValueError as error:
             parser.error(f"--augment-mirror: {error}")
-    if not args.weight_decay >= 0.0:
-        parser.error(f"--weight-decay must be 0 or more, got {args.weight_decay}")
+    if not (math.isfinite(args.weight_decay) and args.weight_decay >= 0.0):
+        parser.error(f"--weight-decay must be a finite number >= 0, got {args.weight_decay}")
     if not 0.0 <= args.collision_fraction <= 1.0:
         parser.error(f"--collision-fraction must be in [0, 1], got {args.collision_fraction}")
     try:
