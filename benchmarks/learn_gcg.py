@@ -117,6 +117,7 @@ def run_seed(
         "CnnPolicy",
         env,
         preset="collision",
+        horizon=args.horizon,
         num_samples=args.num_samples,
         learning_starts=args.learning_starts,
         gradient_steps=args.gradient_steps,
@@ -209,6 +210,9 @@ def main(argv: list[str] | None = None, make_callback: CallbackFactory = Distanc
     parser.add_argument("--steps", type=int, default=50_000)
     parser.add_argument("--eval-every", type=int, default=5_000)
     parser.add_argument("--eval-episodes", type=int, default=10)
+    parser.add_argument(
+        "--horizon", type=int, default=16, help="H, actions per planned sequence (the paper: 16)"
+    )
     parser.add_argument("--num-samples", type=int, default=256)
     parser.add_argument("--gradient-steps", type=int, default=1)
     parser.add_argument("--batch-size", type=int, default=32)
@@ -305,7 +309,15 @@ def main(argv: list[str] | None = None, make_callback: CallbackFactory = Distanc
     require_positive(
         parser,
         args,
-        ("steps", "eval_every", "eval_episodes", "threads", "mc_samples", "ensemble_size"),
+        (
+            "steps",
+            "eval_every",
+            "eval_episodes",
+            "threads",
+            "mc_samples",
+            "ensemble_size",
+            "horizon",
+        ),
     )
     if args.steps % args.eval_every:
         parser.error(
@@ -325,6 +337,12 @@ def main(argv: list[str] | None = None, make_callback: CallbackFactory = Distanc
         GCG._check_uncertainty(1, args.dropout, args.mc_samples, args.risk_lambda, 0.0)
     except ValueError as error:
         parser.error(f"--dropout, --mc-samples, --risk-lambda: {error}")
+    for name in ("hold", "eval_hold"):
+        value = getattr(args, name)
+        if value is not None and not 1 <= value <= args.horizon:
+            parser.error(
+                f"--{name.replace('_', '-')} must be in [1, --horizon {args.horizon}], got {value}"
+            )
     if args.eval_hold is not None and args.planner != "random_shooting":
         raise ValueError(f"--eval-hold needs --planner random_shooting, got {args.planner!r}")
     args.out.mkdir(parents=True, exist_ok=True)

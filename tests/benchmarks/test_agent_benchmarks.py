@@ -209,6 +209,9 @@ def test_learn_gcg_evaluates_with_the_eval_planner_and_trains_with_its_own(monke
         (["--weight-decay", "inf"], "--weight-decay must be a finite number >= 0, got inf"),
         (["--mc-samples", "0"], "--mc-samples must be a positive integer, got 0"),
         (["--ensemble-size", "0"], "--ensemble-size must be a positive integer, got 0"),
+        (["--horizon", "0"], "--horizon must be a positive integer, got 0"),
+        (["--horizon", "4", "--hold", "5"], "--hold must be in [1, --horizon 4], got 5"),
+        (["--eval-hold", "0"], "--eval-hold must be in [1, --horizon 16], got 0"),
         (["--dropout", "1.0"], "dropout = 1.0 is not allowed: must be a number in [0, 1)"),
         (["--mc-samples", "4"], "mc_samples = 4 needs dropout > 0"),
         (["--risk-lambda", "-1", "--dropout", "0.1"], "risk_lambda = -1.0 is not allowed"),
@@ -356,3 +359,14 @@ def test_learn_gcg_trains_and_plans_with_a_bootstrap_ensemble_and_its_average(tm
     online, average = policy.model.state_dict(), policy.model_average.state_dict()
     assert any(not th.equal(online[name], average[name]) for name in online)
     assert json.loads((tmp_path / "seed_0.json").read_text())["settings"]["ensemble_size"] == 2
+
+
+def test_learn_gcg_plans_over_the_given_horizon(tmp_path):
+    learn_gcg.main(
+        "--seeds 0 --steps 60 --eval-every 60 --eval-episodes 1 --num-samples 8 "
+        f"--learning-starts 40 --horizon 4 --hold 2 --save --out {tmp_path}".split()
+    )
+    model = GCG.load(tmp_path / "model_seed_0", device="cpu")
+    assert model.horizon == 4 and model.policy.planner.horizon == 4
+    assert model.replay_buffer.horizon == 4
+    assert json.loads((tmp_path / "seed_0.json").read_text())["settings"]["horizon"] == 4
