@@ -152,6 +152,26 @@ def test_batched_members_equal_each_member_alone():
         th.testing.assert_close(passes[1, pass_index], expected, atol=1e-5, rtol=1e-5)
 
 
+def test_members_without_dropout_plan_with_their_own_rollouts():
+    """Without dropout the ensemble scores with each member's ``rollout`` (one pass)."""
+    env = speed_env()
+    model = GCG("CnnPolicy", env, ensemble_size=2, **TINY)
+    policy, ensemble = model.policy, model.policy.model
+    policy.set_training_mode(False)
+    obs, _ = env.reset(seed=4)
+    obs_tensor, _ = policy.obs_to_tensor(obs)
+    actions = th.as_tensor(sequences(6))
+    with th.no_grad():
+        h0, c0 = policy.encode(obs_tensor)  # (B, 1, U)
+        scales = ensemble.dropout_scales(3, th.Generator().manual_seed(0), th.device("cpu"))
+        logits = ensemble.rollout_logits(h0, c0, actions, scales)
+        assert logits.shape == (2, 1, 6, actions.shape[1])
+        for i, member in enumerate(ensemble.members):
+            alone, _ = member.unroll(h0[i].expand(6, -1), c0[i].expand(6, -1), actions)
+            th.testing.assert_close(logits[i, 0], alone, atol=1e-5, rtol=1e-5)
+        assert not th.allclose(logits[0], logits[1])
+
+
 def test_tiny_learn_with_three_members_and_save_load(tmp_path):
     env = speed_env()
     model = GCG(
