@@ -196,13 +196,14 @@ class GCGEnsemble(nn.Module):
         :param h0: initial LSTM states (B, 1, U) (one observation) or (B, n, U).
         :param c0: the same for the cell state.
         :param actions: candidate sequences (n, H, A) in the model's action format.
-        :param scales: dropout scales (B, hidden, M) from :meth:`dropout_scales`.
-        :param chunk: sequences per block (keeps the gates in cache).
+        :param scales: dropout scales (B, hidden, M) from :meth:`dropout_scales` (ones, M = 1,
+            without dropout).
+        :param chunk: sequences per block of the dropout path (keeps the gates in cache).
         :return: ``f`` of shape (B, M, n, H).
         """
         if not self.dropout:
             # One pass: each member's own rollout, which uses nn.LSTM's fused kernel for few
-            # sequences (B = 2, K = 256: 6.1 against 10.5 ms per plan on a 2-core Xeon).
+            # sequences (B = 2, K = 256: 6.2-6.4 against 7.7-9.3 ms per plan, 2-core Xeon).
             return th.stack(
                 [
                     m.rollout(h0[i], c0[i], actions, values=False)[0]
