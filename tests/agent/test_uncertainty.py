@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -120,22 +121,37 @@ def test_buffer_returns_the_counts_of_each_window_start():
     np.testing.assert_array_equal(samples.member_weights.numpy(), stored[t])
 
 
+def encoded_ensemble(
+    n: int, seed: int, **kwargs: Any
+) -> tuple[GCGEnsemble, th.Tensor, th.Tensor, th.Tensor]:
+    """An untrained ensemble in eval mode, the encoding (B, 1, U) of one observation and n
+    candidate sequences."""
+    env = speed_env()
+    policy = GCG("CnnPolicy", env, **kwargs, **TINY).policy
+    policy.set_training_mode(False)
+    obs, _ = env.reset(seed=seed)
+    with th.no_grad():
+        h0, c0 = policy.encode(policy.obs_to_tensor(obs)[0])
+    return policy.model, h0, c0, th.as_tensor(sequences(n))
+
+
+def assert_each_member_alone(
+    logits: th.Tensor, ensemble: GCGEnsemble, h0: th.Tensor, c0: th.Tensor, actions: th.Tensor
+) -> None:
+    """Pass 0 of ``logits`` (B, M, n, H) equals each member's own training unroll."""
+    n = len(actions)
+    for i, member in enumerate(ensemble.members):
+        alone, _ = member.unroll(h0[i].expand(n, -1), c0[i].expand(n, -1), actions)
+        th.testing.assert_close(logits[i, 0], alone, atol=1e-5, rtol=1e-5)
+
+
 def test_batched_members_equal_each_member_alone():
     """The stacked planning forward gives each member's own training unroll."""
-    env = speed_env()
-    model = GCG("CnnPolicy", env, ensemble_size=3, dropout=0.3, mc_samples=5, **TINY)
-    policy, ensemble = model.policy, model.policy.model
-    policy.set_training_mode(False)
-    obs, _ = env.reset(seed=3)
-    obs_tensor, _ = policy.obs_to_tensor(obs)
-    actions = th.as_tensor(sequences(7))
+    ensemble, h0, c0, actions = encoded_ensemble(7, 3, ensemble_size=3, dropout=0.3, mc_samples=5)
     with th.no_grad():
-        h0, c0 = policy.encode(obs_tensor)  # (B, 1, U)
         ones = th.ones(3, ensemble.members[0].y_head[-1].in_features, 1)
         batched = ensemble.rollout_logits(h0, c0, actions, ones, chunk=3)
-        for i, member in enumerate(ensemble.members):
-            alone, _ = member.unroll(h0[i].expand(7, -1), c0[i].expand(7, -1), actions)
-            th.testing.assert_close(batched[i, 0], alone, atol=1e-5, rtol=1e-5)
+        assert_each_member_alone(batched, ensemble, h0, c0, actions)
         # A dropout pass = the member with those hidden units of the head's last layer zeroed.
         scales = ensemble.dropout_scales(5, th.Generator().manual_seed(0), th.device("cpu"))
         values = scales.unique()
@@ -154,21 +170,12 @@ def test_batched_members_equal_each_member_alone():
 
 def test_members_without_dropout_plan_with_their_own_rollouts():
     """Without dropout the ensemble scores with each member's ``rollout`` (one pass)."""
-    env = speed_env()
-    model = GCG("CnnPolicy", env, ensemble_size=2, **TINY)
-    policy, ensemble = model.policy, model.policy.model
-    policy.set_training_mode(False)
-    obs, _ = env.reset(seed=4)
-    obs_tensor, _ = policy.obs_to_tensor(obs)
-    actions = th.as_tensor(sequences(6))
+    ensemble, h0, c0, actions = encoded_ensemble(6, 4, ensemble_size=2)
     with th.no_grad():
-        h0, c0 = policy.encode(obs_tensor)  # (B, 1, U)
         scales = ensemble.dropout_scales(3, th.Generator().manual_seed(0), th.device("cpu"))
         logits = ensemble.rollout_logits(h0, c0, actions, scales)
         assert logits.shape == (2, 1, 6, actions.shape[1])
-        for i, member in enumerate(ensemble.members):
-            alone, _ = member.unroll(h0[i].expand(6, -1), c0[i].expand(6, -1), actions)
-            th.testing.assert_close(logits[i, 0], alone, atol=1e-5, rtol=1e-5)
+        assert_each_member_alone(logits, ensemble, h0, c0, actions)
         assert not th.allclose(logits[0], logits[1])
 
 
