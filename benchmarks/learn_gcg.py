@@ -178,6 +178,8 @@ def plot(out: Path) -> Path:
     runs = [json.loads(p.read_text()) for p in sorted(out.glob("seed_*.json"))]
     if not runs:
         raise FileNotFoundError(f"no seed_*.json results in {out}")
+    # Results written before --horizon existed ran the collision preset's H = 16.
+    horizons = "/".join(sorted({str(r["settings"].get("horizon", 16)) for r in runs}, key=int))
     fig, ax = plt.subplots(figsize=(6.5, 4))
     curves = []
     for run in runs:
@@ -191,7 +193,7 @@ def plot(out: Path) -> Path:
     ax.set(
         xlabel="env steps",
         ylabel="mean eval distance before collision [m]",
-        title="GCG (collision, H=16) on GCGHallway-v0",
+        title=f"GCG (collision, H={horizons}) on GCGHallway-v0",
         ylim=(0, 510),
     )
     ax.legend(fontsize=8)
