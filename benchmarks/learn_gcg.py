@@ -36,7 +36,7 @@ from stable_baselines3.common.utils import LinearSchedule
 import gcg_envs
 from benchmarks.eval_planners import planner_of
 from benchmarks.options import require_positive
-from gcg_agent import GCG
+from gcg_agent import GCG, PRESETS
 from gcg_agent.augmentation import ActionMirror
 from gcg_agent.planners import Planner
 from gcg_envs.evaluation import evaluate_distance_batched
@@ -178,8 +178,9 @@ def plot(out: Path) -> Path:
     runs = [json.loads(p.read_text()) for p in sorted(out.glob("seed_*.json"))]
     if not runs:
         raise FileNotFoundError(f"no seed_*.json results in {out}")
-    # Results written before --horizon existed ran the collision preset's H = 16.
-    horizons = "/".join(sorted({str(r["settings"].get("horizon", 16)) for r in runs}, key=int))
+    # Results written before --horizon existed ran the collision preset's horizon.
+    preset_horizon = PRESETS["collision"]["horizon"]
+    horizons = sorted({r["settings"].get("horizon", preset_horizon) for r in runs})
     fig, ax = plt.subplots(figsize=(6.5, 4))
     curves = []
     for run in runs:
@@ -193,7 +194,7 @@ def plot(out: Path) -> Path:
     ax.set(
         xlabel="env steps",
         ylabel="mean eval distance before collision [m]",
-        title=f"GCG (collision, H={horizons}) on GCGHallway-v0",
+        title=f"GCG (collision, H={'/'.join(map(str, horizons))}) on GCGHallway-v0",
         ylim=(0, 510),
     )
     ax.legend(fontsize=8)
@@ -213,7 +214,10 @@ def main(argv: list[str] | None = None, make_callback: CallbackFactory = Distanc
     parser.add_argument("--eval-every", type=int, default=5_000)
     parser.add_argument("--eval-episodes", type=int, default=10)
     parser.add_argument(
-        "--horizon", type=int, default=16, help="H, actions per planned sequence (the paper: 16)"
+        "--horizon",
+        type=int,
+        default=PRESETS["collision"]["horizon"],
+        help="H, actions per planned sequence (default: the collision preset's, the paper's 16)",
     )
     parser.add_argument("--num-samples", type=int, default=256)
     parser.add_argument("--gradient-steps", type=int, default=1)
