@@ -36,7 +36,7 @@ from stable_baselines3.common.utils import LinearSchedule
 import gcg_envs
 from benchmarks.eval_planners import planner_of
 from benchmarks.options import require_positive
-from gcg_agent import GCG, PRESETS
+from gcg_agent import GCG, PRESETS, PiecewiseSchedule
 from gcg_agent.augmentation import ActionMirror
 from gcg_agent.planners import Planner
 from gcg_envs.evaluation import evaluate_distance_batched
@@ -108,6 +108,36 @@ class DistanceEval(BaseCallback):
 CallbackFactory = Callable[[str, int, int, int, Planner | None], DistanceEval]
 
 
+def schedule_point(text: str) -> tuple[int, float]:
+    """``"STEP:STD"`` -> (env step, noise std), for ``--exploration-schedule``."""
+    try:
+        step, value = text.split(":")
+        point = int(step), float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not STEP:STD (an integer env step and a number, e.g. 25000:0.05)"
+        ) from None
+    if point[0] < 0 or not (math.isfinite(point[1]) and point[1] >= 0.0):
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: the env step must be >= 0 and the std a finite number >= 0"
+        )
+    return point
+
+
+def policy_kwargs(args: argparse.Namespace) -> dict[str, Any] | None:
+    """GCGPolicy's keyword arguments from ``--weight-decay`` and ``--rnn-units`` (None: its
+    defaults)."""
+    kwargs: dict[str, Any] = {}
+    if args.weight_decay:
+        kwargs |= {
+            "optimizer_class": th.optim.AdamW,
+            "optimizer_kwargs": {"weight_decay": args.weight_decay},
+        }
+    if args.rnn_units is not None:
+        kwargs["rnn_units"] = args.rnn_units
+    return kwargs or None
+
+
 def run_seed(
     args: argparse.Namespace, seed: int, make_callback: CallbackFactory = DistanceEval
 ) -> dict[str, Any]:
@@ -142,11 +172,8 @@ def run_seed(
         dropout=args.dropout,
         mc_samples=args.mc_samples,
         risk_lambda=args.risk_lambda,
-        policy_kwargs=(
-            {"optimizer_class": th.optim.AdamW, "optimizer_kwargs": {"weight_decay": wd}}
-            if (wd := args.weight_decay)
-            else None
-        ),
+        exploration_schedule=args.exploration_schedule,
+        policy_kwargs=policy_kwargs(args),
         seed=seed,
         device="cpu",
     )
@@ -237,6 +264,19 @@ def main(argv: list[str] | None = None, make_callback: CallbackFactory = Distanc
         help="train with AdamW and this decoupled weight decay (0: Adam, no decay)",
     )
     parser.add_argument(
+        "--exploration-schedule",
+        nargs="+",
+        metavar="STEP:STD",
+        type=schedule_point,
+        help="Gaussian exploration noise std at these env steps, linear in between (GCG's "
+        "exploration_schedule; default: GCG's 0:0.25 25000:0.05 50000:0.005)",
+    )
+    parser.add_argument(
+        "--rnn-units",
+        type=int,
+        help="LSTM hidden size (GCGPolicy's rnn_units; default: GCGPolicy's, the paper's 64)",
+    )
+    parser.add_argument(
         "--average-tau",
         type=float,
         default=0.0,
@@ -325,6 +365,13 @@ def main(argv: list[str] | None = None, make_callback: CallbackFactory = Distanc
             "horizon",
         ),
     )
+    if args.rnn_units is not None:
+        require_positive(parser, args, ("rnn_units",))
+    if args.exploration_schedule is not None:
+        try:
+            PiecewiseSchedule(args.exploration_schedule)
+        except ValueError as error:
+            parser.error(f"--exploration-schedule: {error}")
     if args.steps % args.eval_every:
         parser.error(
             f"--steps {args.steps} must be a multiple of --eval-every {args.eval_every}, "

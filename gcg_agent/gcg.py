@@ -119,8 +119,9 @@ class GCG(OffPolicyAlgorithm):
         paper): no mirroring.
     :param exploration_schedule: ``[(env_step, value), ...]``: the Gaussian noise std on
         continuous actions (default 0.25 -> 0.05 -> 0.005 at steps 0, 25k, 50k) or the
-        epsilon of epsilon-greedy on discrete actions (default 1.0 -> 0.1 -> 0.01). A function of
-        the env step alone, so that resumed training continues it exactly.
+        epsilon of epsilon-greedy on discrete actions (default 1.0 -> 0.1 -> 0.01); a std must be
+        finite and >= 0, an epsilon in [0, 1]. A function of the env step alone, so that resumed
+        training continues it exactly.
     :param collision_key: the info key of the collision label (highway-env: ``"crashed"``).
     :param value_weight: weight of b-hat in the hybrid objective.
     :param speed_weight: planning reward per unit of normalised speed command (0: off).
@@ -355,6 +356,13 @@ class GCG(OffPolicyAlgorithm):
             else [(0, 0.25), (25_000, 0.05), (50_000, 0.005)]
         )
         self.exploration_schedule = PiecewiseSchedule(self._exploration_points or default)
+        high, what = (1.0, "an epsilon in [0, 1]") if discrete else (math.inf, "a std >= 0")
+        for step, value in self.exploration_schedule.points:
+            if not (math.isfinite(value) and 0.0 <= value <= high):
+                raise ValueError(
+                    f"exploration_schedule value {value!r} at env step {step} is not allowed: "
+                    f"each value must be {what} for {self.action_space}"
+                )
         self.exploration_rate = self.exploration_schedule(self.num_timesteps)
 
     @staticmethod

@@ -226,6 +226,12 @@ def test_nan_loss_stops_with_a_clear_error_and_keeps_the_weights(tmp_path, monke
         ({"objective": "value"}, "only trained with bootstrap=True"),
         ({"planner": "mppi"}, "planner = 'mppi'"),
         ({"exploration_schedule": [(10, 1.0), (5, 0.1)]}, "strictly increasing"),
+        (
+            {"exploration_schedule": [(0, 0.25), (100, -0.1)]},
+            "exploration_schedule value -0.1 at env step 100 is not allowed: each value must be "
+            "a std >= 0",
+        ),
+        ({"exploration_schedule": [(0, float("nan"))]}, "exploration_schedule value nan at env"),
         ({"average_tau": 1.5}, "average_tau = 1.5 is not allowed: must be a number in [0, 1]"),
         ({"average_tau": "0.1"}, "average_tau = '0.1' is not allowed"),
         ({"augment_shift": -2}, "augment_shift = -2 is not allowed: must be an integer >= 0"),
@@ -249,6 +255,11 @@ def test_nan_loss_stops_with_a_clear_error_and_keeps_the_weights(tmp_path, monke
 def test_bad_arguments_are_clear_errors(kwargs, fragment):
     with pytest.raises(ValueError, match=re.escape(fragment)):
         GCG("CnnPolicy", gym.make("GCGHallway-v0"), **{**TINY, **kwargs})
+
+
+def test_an_epsilon_above_one_is_a_clear_error():
+    with pytest.raises(ValueError, match=re.escape("value 1.5 at env step 0 is not allowed: each")):
+        GCG("CnnPolicy", "GCGHallwayDiscrete-v0", exploration_schedule=[(0, 1.5)], **TINY)
 
 
 class StartsAtOne(gym.ActionWrapper):

@@ -212,6 +212,10 @@ def test_learn_gcg_evaluates_with_the_eval_planner_and_trains_with_its_own(monke
         (["--horizon", "0"], "--horizon must be a positive integer, got 0"),
         (["--horizon", "4", "--hold", "5"], "--hold must be in [1, --horizon 4], got 5"),
         (["--eval-hold", "0"], "--eval-hold must be in [1, --horizon 16], got 0"),
+        (["--rnn-units", "0"], "--rnn-units must be a positive integer, got 0"),
+        (["--exploration-schedule", "0:0.25", "5000"], "'5000' is not STEP:STD"),
+        (["--exploration-schedule", "0:-0.1"], "'0:-0.1': the env step must be >= 0 and the std"),
+        (["--exploration-schedule", "0:0.2", "0:0.1"], "with strictly increasing env steps"),
         (["--dropout", "1.0"], "dropout = 1.0 is not allowed: must be a number in [0, 1)"),
         (["--mc-samples", "4"], "mc_samples = 4 needs dropout > 0"),
         (["--risk-lambda", "-1", "--dropout", "0.1"], "risk_lambda = -1.0 is not allowed"),
@@ -359,6 +363,21 @@ def test_learn_gcg_trains_and_plans_with_a_bootstrap_ensemble_and_its_average(tm
     online, average = policy.model.state_dict(), policy.model_average.state_dict()
     assert any(not th.equal(online[name], average[name]) for name in online)
     assert json.loads((tmp_path / "seed_0.json").read_text())["settings"]["ensemble_size"] == 2
+
+
+def test_learn_gcg_passes_the_exploration_schedule_and_the_lstm_size(tmp_path):
+    learn_gcg.main(
+        "--seeds 0 --steps 60 --eval-every 60 --eval-episodes 1 --num-samples 8 "
+        "--learning-starts 40 --exploration-schedule 0:0.3 50:0.1 --rnn-units 24 "
+        f"--save --out {tmp_path}".split()
+    )
+    model = GCG.load(tmp_path / "model_seed_0", device="cpu")
+    assert model.exploration_schedule.points == [(0, 0.3), (50, 0.1)]
+    assert model.exploration_rate == pytest.approx(0.1)  # the last step's, past 50
+    assert model.policy.model.rnn.hidden_size == 24
+    settings = json.loads((tmp_path / "seed_0.json").read_text())["settings"]
+    assert settings["exploration_schedule"] == [[0, 0.3], [50, 0.1]]
+    assert settings["rnn_units"] == 24
 
 
 def test_learn_gcg_plans_over_the_given_horizon(tmp_path):
