@@ -109,17 +109,17 @@ CallbackFactory = Callable[[str, int, int, int, Planner | None], DistanceEval]
 
 
 def schedule_point(text: str) -> tuple[int, float]:
-    """``"STEP:STD"`` -> (env step, noise std), for ``--exploration-schedule``."""
+    """``"STEP:VALUE"`` -> (env step, noise std or epsilon), for ``--exploration-schedule``."""
     try:
         step, value = text.split(":")
         point = int(step), float(value)
     except ValueError:
         raise argparse.ArgumentTypeError(
-            f"{text!r} is not STEP:STD (an integer env step and a number, e.g. 25000:0.05)"
+            f"{text!r} is not STEP:VALUE (an integer env step and a number, e.g. 25000:0.05)"
         ) from None
     if point[0] < 0 or not (math.isfinite(point[1]) and point[1] >= 0.0):
         raise argparse.ArgumentTypeError(
-            f"{text!r}: the env step must be >= 0 and the std a finite number >= 0"
+            f"{text!r}: the env step must be >= 0 and the value a finite number >= 0"
         )
     return point
 
@@ -266,10 +266,11 @@ def main(argv: list[str] | None = None, make_callback: CallbackFactory = Distanc
     parser.add_argument(
         "--exploration-schedule",
         nargs="+",
-        metavar="STEP:STD",
+        metavar="STEP:VALUE",
         type=schedule_point,
-        help="Gaussian exploration noise std at these env steps, linear in between (GCG's "
-        "exploration_schedule; default: GCG's 0:0.25 25000:0.05 50000:0.005)",
+        help="exploration at these env steps, linear in between: the Gaussian noise std of "
+        "continuous actions or the epsilon of discrete ones (GCG's exploration_schedule; "
+        "default: GCG's, for GCGHallway-v0 0:0.25 25000:0.05 50000:0.005)",
     )
     parser.add_argument(
         "--rnn-units",
