@@ -109,7 +109,8 @@ CallbackFactory = Callable[[str, int, int, int, Planner | None], DistanceEval]
 
 
 def schedule_point(text: str) -> tuple[int, float]:
-    """``"STEP:VALUE"`` -> (env step, noise std or epsilon), for ``--exploration-schedule``."""
+    """``"STEP:VALUE"`` -> (env step, noise std or epsilon), for ``--exploration-schedule``
+    (GCG checks the values)."""
     try:
         step, value = text.split(":")
         point = int(step), float(value)
@@ -117,10 +118,8 @@ def schedule_point(text: str) -> tuple[int, float]:
         raise argparse.ArgumentTypeError(
             f"{text!r} is not STEP:VALUE (an integer env step and a number, e.g. 25000:0.05)"
         ) from None
-    if point[0] < 0 or not (math.isfinite(point[1]) and point[1] >= 0.0):
-        raise argparse.ArgumentTypeError(
-            f"{text!r}: the env step must be >= 0 and the value a finite number >= 0"
-        )
+    if point[0] < 0:
+        raise argparse.ArgumentTypeError(f"{text!r}: the env step must be >= 0")
     return point
 
 
@@ -370,7 +369,9 @@ def main(argv: list[str] | None = None, make_callback: CallbackFactory = Distanc
         require_positive(parser, args, ("rnn_units",))
     if args.exploration_schedule is not None:
         try:
-            PiecewiseSchedule(args.exploration_schedule)
+            GCG._check_exploration(
+                PiecewiseSchedule(args.exploration_schedule), gym.make(args.env).action_space
+            )
         except ValueError as error:
             parser.error(f"--exploration-schedule: {error}")
     if args.steps % args.eval_every:

@@ -355,15 +355,26 @@ class GCG(OffPolicyAlgorithm):
             if discrete
             else [(0, 0.25), (25_000, 0.05), (50_000, 0.005)]
         )
-        self.exploration_schedule = PiecewiseSchedule(self._exploration_points or default)
+        self.exploration_schedule = self._check_exploration(
+            PiecewiseSchedule(self._exploration_points or default), self.action_space
+        )
+        self.exploration_rate = self.exploration_schedule(self.num_timesteps)
+
+    @staticmethod
+    def _check_exploration(
+        schedule: PiecewiseSchedule, action_space: spaces.Space
+    ) -> PiecewiseSchedule:
+        """``schedule`` if each value is a finite std >= 0 (Box) or an epsilon in [0, 1]
+        (Discrete); else a ``ValueError`` naming the value and its env step."""
+        discrete = isinstance(action_space, spaces.Discrete)
         high, what = (1.0, "an epsilon in [0, 1]") if discrete else (math.inf, "a std >= 0")
-        for step, value in self.exploration_schedule.points:
+        for step, value in schedule.points:
             if not (math.isfinite(value) and 0.0 <= value <= high):
                 raise ValueError(
                     f"exploration_schedule value {value!r} at env step {step} is not allowed: "
-                    f"each value must be {what} for {self.action_space}"
+                    f"each value must be {what} for {action_space}"
                 )
-        self.exploration_rate = self.exploration_schedule(self.num_timesteps)
+        return schedule
 
     @staticmethod
     def _check_uncertainty(
