@@ -367,11 +367,12 @@ def main(argv: list[str] | None = None, make_callback: CallbackFactory = Distanc
     )
     if args.rnn_units is not None:
         require_positive(parser, args, ("rnn_units",))
+    # The env's action space for the checks that need it: built once, and only if one does.
+    needs_space = args.exploration_schedule is not None or args.augment_mirror is not None
+    action_space = gym.make(args.env).action_space if needs_space else None
     if args.exploration_schedule is not None:
         try:
-            GCG._check_exploration(
-                PiecewiseSchedule(args.exploration_schedule), gym.make(args.env).action_space
-            )
+            GCG._check_exploration(PiecewiseSchedule(args.exploration_schedule), action_space)
         except ValueError as error:
             parser.error(f"--exploration-schedule: {error}")
     if args.steps % args.eval_every:
@@ -381,7 +382,7 @@ def main(argv: list[str] | None = None, make_callback: CallbackFactory = Distanc
         )
     if args.augment_mirror is not None:
         try:
-            ActionMirror(gym.make(args.env).action_space, args.augment_mirror)
+            ActionMirror(action_space, args.augment_mirror)
         except ValueError as error:
             parser.error(f"--augment-mirror: {error}")
     if not (math.isfinite(args.weight_decay) and args.weight_decay >= 0.0):
