@@ -394,3 +394,68 @@ def test_learn_gcg_plans_over_the_given_horizon(tmp_path):
     assert model.horizon == 4 and model.policy.planner.horizon == 4
     assert model.replay_buffer.horizon == 4
     assert json.loads((tmp_path / "seed_0.json").read_text())["settings"]["horizon"] == 4
+
+
+def test_oracle_planner_parses_variants_and_names_a_bad_one():
+    from benchmarks.oracle_planner import DEFAULTS, parse_variant
+
+    assert parse_variant("") == DEFAULTS
+    assert parse_variant("k=4096,hold=1,margin=0.1") == {
+        **DEFAULTS,
+        "k": 4096,
+        "hold": 1,
+        "margin": 0.1,
+    }
+    for bad, message in [
+        ("kk=3", "key in"),
+        ("k", "must be key=value"),
+        ("k=x", "k = 'x' is not a number"),
+        ("k=0", "k must be a whole number >= 1"),
+        ("hold=2.5", "hold must be a whole number"),
+        ("hold=17", "hold must be <= h"),
+    ]:
+        with pytest.raises(ValueError, match=message):
+            parse_variant(bad)
+
+
+def test_ranking_auc_counts_free_candidates_scored_above_colliding_ones():
+    import numpy as np
+
+    from benchmarks.oracle_planner import ranking_auc
+
+    free = np.array([True, False, True, False])
+    assert ranking_auc(np.array([4.0, 1.0, 3.0, 2.0]), free) == 1.0
+    assert ranking_auc(np.array([1.0, 4.0, 2.0, 3.0]), free) == 0.0
+    assert ranking_auc(np.array([4.0, 3.0, 1.0, 2.0]), free) == 0.5  # pairs: 2 of 4 right
+    assert ranking_auc(np.array([1.0, 1.0, 1.0, 1.0]), free) == 0.5  # ties count half
+    assert ranking_auc(np.array([1.0, 2.0]), np.array([True, True])) is None
+
+
+def test_oracle_planner_drives_farther_than_random_and_diagnoses_a_model(tmp_path):
+    import gymnasium as gym
+    import numpy as np
+
+    from benchmarks.oracle_planner import main, oracle_episode, parse_variant
+    from gcg_envs.evaluation import evaluate_distance
+
+    env = gym.make("GCGHallway-v0", config={"max_episode_steps": 40})
+    oracle = [oracle_episode(env, seed, parse_variant("k=64")) for seed in range(3)]
+    assert oracle == [20.0, 20.0, 20.0]  # a perfect model sees 8 m ahead: no crash in 20 m
+    rng = np.random.default_rng(0)
+    random = evaluate_distance(env, lambda obs: rng.uniform(-1, 1, (1,)).astype(np.float32), 3, 0)
+    assert max(random) < 20.0
+
+    model = GCG("CnnPolicy", "GCGHallway-v0", num_samples=8, learning_starts=10, seed=0)
+    model.learn(30)
+    model.save(tmp_path / "m")
+    out = main(
+        ["--model", str(tmp_path / "m.zip"), "--episodes", "2", "--json", str(tmp_path / "d.json")]
+    )
+    summary = out["summary"]
+    assert summary["plans"] == sum(summary["chosen_first_histogram"]) > 0
+    assert 0 <= summary["picked_colliding_with_free_available"] <= 1
+    assert 0 <= summary["mean_free_fraction"] <= 1
+    assert len(summary["before_crash"]) == summary["crashes"] <= 2
+    assert json.loads((tmp_path / "d.json").read_text())["summary"]["plans"] == summary["plans"]
+    rows = main(["--variants", "k=16,h=4,hold=1", "--episodes", "1", "--eval-seed", "5"])["rows"]
+    assert rows[0]["settings"]["h"] == 4 and rows[0]["mean_distance"] > 0
