@@ -38,6 +38,7 @@ from benchmarks.eval_planners import planner_of
 from benchmarks.options import require_positive
 from gcg_agent import GCG, PRESETS, PiecewiseSchedule
 from gcg_agent.augmentation import ActionMirror
+from gcg_agent.encoders import ConvEncoder
 from gcg_agent.planners import Planner
 from gcg_envs.evaluation import evaluate_distance_batched
 
@@ -124,8 +125,8 @@ def schedule_point(text: str) -> tuple[int, float]:
 
 
 def policy_kwargs(args: argparse.Namespace) -> dict[str, Any] | None:
-    """GCGPolicy's keyword arguments from ``--weight-decay`` and ``--rnn-units`` (None: its
-    defaults)."""
+    """GCGPolicy's keyword arguments from ``--weight-decay``, ``--rnn-units``,
+    ``--conv-kernels`` and ``--conv-strides`` (None: its defaults)."""
     kwargs: dict[str, Any] = {}
     if args.weight_decay:
         kwargs |= {
@@ -134,6 +135,12 @@ def policy_kwargs(args: argparse.Namespace) -> dict[str, Any] | None:
         }
     if args.rnn_units is not None:
         kwargs["rnn_units"] = args.rnn_units
+    if args.conv_kernels is not None or args.conv_strides is not None:
+        kwargs["features_extractor_class"] = ConvEncoder
+        kwargs["features_extractor_kwargs"] = {
+            "kernels": tuple(args.conv_kernels or (8, 4, 3)),
+            "strides": tuple(args.conv_strides or (4, 2, 1)),
+        }
     return kwargs or None
 
 
@@ -276,6 +283,15 @@ def main(argv: list[str] | None = None, make_callback: CallbackFactory = Distanc
         type=int,
         help="LSTM hidden size (GCGPolicy's rnn_units; default: GCGPolicy's, the paper's 64)",
     )
+    for name, default in (("kernels", "8 4 3"), ("strides", "4 2 1")):
+        parser.add_argument(
+            f"--conv-{name}",
+            type=int,
+            nargs=3,
+            metavar="N",
+            help=f"the image encoder's three convolution {name} (gcg_agent.encoders.ConvEncoder; "
+            f"default: NatureCNN's, {default})",
+        )
     parser.add_argument(
         "--average-tau",
         type=float,

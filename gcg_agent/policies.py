@@ -27,6 +27,7 @@ from stable_baselines3.common.torch_layers import (
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 
+from gcg_agent.encoders import ConvEncoder
 from gcg_agent.lstm_step import fused_lstm_weights, lstm_step
 from gcg_agent.planners import Planner, make_planner
 from gcg_agent.uncertainty import GCGEnsemble, SpeedCost, risk_estimates
@@ -212,7 +213,8 @@ class GCGPolicy(BasePolicy):
         weights that the algorithm updates after each gradient step; deterministic plans score
         with it, stochastic (exploration) plans with the online model.
     :param net_arch: hidden sizes of the MLP after the features extractor (default: [128] after
-        NatureCNN's 256 units, as the paper's FC 256 + FC 128; [256, 128] for vector inputs).
+        the 256 units of NatureCNN or :class:`~gcg_agent.encoders.ConvEncoder`, as the paper's
+        FC 256 + FC 128; [256, 128] for vector inputs).
     :param action_net_arch: hidden sizes of the action embedding (default [16, 16]).
     :param rnn_units: LSTM size (default 64, as the paper).
     :param head_net_arch: hidden sizes of the per-step heads (default [32]).
@@ -313,7 +315,8 @@ class GCGPolicy(BasePolicy):
         self.speed_cost = None if speed_cost is None else dict(speed_cost)
         self.cost = None if speed_cost is None else SpeedCost.from_kwargs(self.speed_cost)
         if net_arch is None:
-            net_arch = [128] if features_extractor_class is NatureCNN else [256, 128]
+            image = issubclass(features_extractor_class, (NatureCNN, ConvEncoder))
+            net_arch = [128] if image else [256, 128]
         self.horizon, self.num_samples = horizon, num_samples
         self.planner_name = planner
         self.planner_kwargs = dict(planner_kwargs or {})
