@@ -44,7 +44,9 @@ class ConvEncoder(BaseFeaturesExtractor):
         if not isinstance(observation_space, spaces.Box) or not is_image_space(
             observation_space, check_channels=False, normalized_image=normalized_image
         ):
-            raise ValueError(f"ConvEncoder needs an image observation space, got {observation_space}")
+            raise ValueError(
+                f"ConvEncoder needs an image observation space, got {observation_space}"
+            )
         layers = [tuple(filters), tuple(kernels), tuple(strides)]
         if len({len(x) for x in layers}) != 1 or not layers[0]:
             raise ValueError(

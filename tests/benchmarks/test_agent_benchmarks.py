@@ -385,6 +385,23 @@ def test_learn_gcg_passes_the_exploration_schedule_and_the_lstm_size(tmp_path):
     assert settings["rnn_units"] == 24
 
 
+def test_learn_gcg_trains_with_the_given_convolution_strides(tmp_path):
+    learn_gcg.main(
+        "--seeds 0 --steps 60 --eval-every 60 --eval-episodes 1 --num-samples 8 "
+        "--learning-starts 40 --conv-strides 3 2 1 --conv-kernels 6 4 3 "
+        f"--save --out {tmp_path}".split()
+    )
+    encoder = GCG.load(tmp_path / "model_seed_0", device="cpu").policy.model.features_extractor
+    assert encoder.grid == (2, 7)
+    assert [m.stride for m in encoder.cnn if isinstance(m, th.nn.Conv2d)] == [
+        (3, 3),
+        (2, 2),
+        (1, 1),
+    ]
+    settings = json.loads((tmp_path / "seed_0.json").read_text())["settings"]
+    assert settings["conv_strides"] == [3, 2, 1] and settings["conv_kernels"] == [6, 4, 3]
+
+
 def test_learn_gcg_plans_over_the_given_horizon(tmp_path):
     learn_gcg.main(
         "--seeds 0 --steps 60 --eval-every 60 --eval-episodes 1 --num-samples 8 "
