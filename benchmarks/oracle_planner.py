@@ -144,7 +144,11 @@ def model_episode(model: Any, env: gym.Env, seed: int) -> dict[str, Any]:
             )
             obs, _, terminated, truncated, info = env.step(action)
             if terminated or truncated:
-                return {"distance": float(info["distance"]), "plans": plans}
+                return {
+                    "distance": float(info["distance"]),
+                    "crashed": bool(terminated),
+                    "plans": plans,
+                }
     finally:
         model.policy.planner = recorder.inner
 
@@ -155,7 +159,7 @@ def summarise_model(episodes: list[dict[str, Any]], horizon: int) -> dict[str, A
     picked_hit = np.array([p["chosen_first"] < horizon for p in plans])
     any_free = np.array([p["free_fraction"] > 0 for p in plans])
     aucs = [p["auc"] for p in plans if p["auc"] is not None]
-    crashed = [e for e in episodes if len(e["plans"]) < 1000]
+    crashed = [e for e in episodes if e["crashed"]]
     return {
         "mean_distance": float(np.mean([e["distance"] for e in episodes])),
         "distances": [e["distance"] for e in episodes],
