@@ -17,6 +17,7 @@ except ImportError as error:  # pragma: no cover - depends on the installation
     ) from error
 
 from gcg_agent.buffers import SequenceReplayBuffer, SequenceSamples
+from gcg_agent.encoders import ConvEncoder
 from gcg_agent.gcg import GCG, PRESETS, PiecewiseSchedule
 from gcg_agent.planners import CEM, RandomShooting
 from gcg_agent.policies import CnnPolicy, GCGModel, GCGPolicy, MlpPolicy
@@ -26,6 +27,7 @@ __all__ = [
     "GCG",
     "PRESETS",
     "CnnPolicy",
+    "ConvEncoder",
     "GCGModel",
     "GCGPolicy",
     "MlpPolicy",
