@@ -9,8 +9,7 @@ from gymnasium import spaces
 from stable_baselines3.common.torch_layers import NatureCNN
 
 import gcg_envs  # noqa: F401 - registers the env ids
-from gcg_agent import GCG
-from gcg_agent import ConvEncoder
+from gcg_agent import GCG, ConvEncoder
 
 IMAGES = spaces.Box(0, 255, (4, 36, 64), np.uint8)  # the hallway's stack, channel-first
 
