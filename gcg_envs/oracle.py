@@ -5,12 +5,13 @@ candidate steering sequences from its current pose, with the same kinematic bicy
 sub-steps as :class:`~gcg_envs.physics2d.CarWorld`, and reports the step of each sequence's first
 contact with a wall or obstacle. It does not touch the env: it replays the geometry of
 ``env.layout`` with exact overlap tests (the car's rectangle against segments, circles and boxes)
-in compiled code, about 1 ms for 256 sequences of 16 steps.
+in compiled code: about 2 ms for 256 sequences of 16 steps on a 2-core AMD EPYC.
 
 It is the collision label a GCG model learns to predict (1 from the first collision on), known
 exactly, so a planner that scores with it shows how far the planner alone could drive with a
-perfect model: ``benchmarks/oracle_planner.py``. pymunk reports a contact when the shapes touch
-within its collision slop (5 mm); the exact test here can disagree with it in such grazes only.
+perfect model: ``benchmarks/oracle_planner.py``. pymunk's contact test and this exact overlap
+test could disagree in grazes of a few millimetres (pymunk's collision slop is 5 mm here); over
+3,758 steps of random-action episodes with 300 collisions they agreed at every step.
 """
 
 from __future__ import annotations
