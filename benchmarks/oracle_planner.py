@@ -57,9 +57,11 @@ def parse_variant(text: str) -> dict[str, float]:
             settings[key] = float(value)
         except ValueError:
             raise ValueError(f"variant {text!r}: {key} = {value!r} is not a number") from None
-    for key in ("k", "hold", "h", "fresh"):
-        if settings[key] != int(settings[key]) or settings[key] < (0 if key == "fresh" else 1):
-            raise ValueError(f"variant {text!r}: {key} must be a whole number >= 1 (fresh 0/1)")
+    for key in ("k", "hold", "h"):
+        if settings[key] != int(settings[key]) or settings[key] < 1:
+            raise ValueError(f"variant {text!r}: {key} must be a whole number >= 1")
+    if settings["fresh"] not in (0, 1):
+        raise ValueError(f"variant {text!r}: fresh must be 0 (fixed candidates) or 1 (new ones)")
     if settings["hold"] > settings["h"]:
         raise ValueError(f"variant {text!r}: hold must be <= h")
     return settings

@@ -430,6 +430,7 @@ def test_oracle_planner_parses_variants_and_names_a_bad_one():
         ("k=0", "k must be a whole number >= 1"),
         ("hold=2.5", "hold must be a whole number"),
         ("hold=17", "hold must be <= h"),
+        ("fresh=2", r"fresh must be 0 \(fixed candidates\) or 1"),
     ]:
         with pytest.raises(ValueError, match=message):
             parse_variant(bad)
