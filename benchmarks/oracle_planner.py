@@ -34,8 +34,10 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import torch as th
+from scipy.stats import rankdata
 
 import gcg_envs  # noqa: F401 - registers the env ids
+from benchmarks.options import require_positive
 from gcg_agent.planners import RandomShooting
 from gcg_envs.oracle import first_collisions_in_env
 
@@ -112,11 +114,8 @@ def ranking_auc(scores: np.ndarray, free: np.ndarray) -> float | None:
     n_free, n_hit = int(free.sum()), int((~free).sum())
     if not n_free or not n_hit:
         return None
-    ranks = np.argsort(np.argsort(scores, kind="stable"), kind="stable").astype(np.float64)
-    for value in np.unique(scores):  # average ranks over ties
-        tied = scores == value
-        ranks[tied] = ranks[tied].mean()
-    return float((ranks[free].sum() - n_free * (n_free - 1) / 2) / (n_free * n_hit))
+    ranks = rankdata(scores)  # 1-based, ties get their average rank
+    return float((ranks[free].sum() - n_free * (n_free + 1) / 2) / (n_free * n_hit))
 
 
 def model_episode(model: Any, env: gym.Env, seed: int) -> dict[str, Any]:
@@ -198,8 +197,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--json", type=Path, help="also write the results here")
     args = parser.parse_args(argv)
-    if args.episodes < 1:
-        parser.error(f"--episodes must be >= 1, got {args.episodes}")
+    require_positive(parser, args, ("episodes", "threads"))
     th.set_num_threads(args.threads)
     env = gym.make(args.env)
     seeds = [args.eval_seed + i for i in range(args.episodes)]

@@ -78,6 +78,31 @@ def _hits_box(
     return True
 
 
+@numba.njit(cache=True, nogil=True, inline="always")
+def _car_hits(
+    x: float,
+    y: float,
+    c: float,
+    s: float,
+    hl: float,
+    hw: float,
+    walls: np.ndarray,
+    circles: np.ndarray,
+    boxes: np.ndarray,
+) -> bool:  # pragma: no cover - compiled
+    """Whether the car's rectangle at (x, y), heading (c, s), overlaps anything."""
+    for j in range(walls.shape[0]):
+        if _hits_segment(x, y, c, s, hl, hw, walls[j]):
+            return True
+    for j in range(circles.shape[0]):
+        if _hits_circle(x, y, c, s, hl, hw, circles[j]):
+            return True
+    for j in range(boxes.shape[0]):  # noqa: SIM110 - numba compiles no generator for any()
+        if _hits_box(x, y, c, s, hl, hw, boxes[j]):
+            return True
+    return False
+
+
 @numba.njit(cache=True, nogil=True)
 def _first_collisions(
     pose: np.ndarray,
@@ -105,16 +130,9 @@ def _first_collisions(
                 x += speed * math.cos(angle) * h_dt
                 y += speed * math.sin(angle) * h_dt
                 angle += omega * h_dt
-                c, s = math.cos(angle), math.sin(angle)
-                for j in range(walls.shape[0]):
-                    if _hits_segment(x, y, c, s, hl, hw, walls[j]):
-                        hit = True
-                for j in range(circles.shape[0]):
-                    if _hits_circle(x, y, c, s, hl, hw, circles[j]):
-                        hit = True
-                for j in range(boxes.shape[0]):
-                    if _hits_box(x, y, c, s, hl, hw, boxes[j]):
-                        hit = True
+                hit = _car_hits(
+                    x, y, math.cos(angle), math.sin(angle), hl, hw, walls, circles, boxes
+                )
                 if hit:
                     break
             if hit:
