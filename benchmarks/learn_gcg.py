@@ -135,12 +135,14 @@ def policy_kwargs(args: argparse.Namespace) -> dict[str, Any] | None:
         }
     if args.rnn_units is not None:
         kwargs["rnn_units"] = args.rnn_units
-    if args.conv_kernels is not None or args.conv_strides is not None:
+    layers = {
+        name: tuple(value)
+        for name, value in (("kernels", args.conv_kernels), ("strides", args.conv_strides))
+        if value is not None
+    }
+    if layers:  # the ones not given keep ConvEncoder's defaults, NatureCNN's layers
         kwargs["features_extractor_class"] = ConvEncoder
-        kwargs["features_extractor_kwargs"] = {
-            "kernels": tuple(args.conv_kernels or (8, 4, 3)),
-            "strides": tuple(args.conv_strides or (4, 2, 1)),
-        }
+        kwargs["features_extractor_kwargs"] = layers
     return kwargs or None
 
 
