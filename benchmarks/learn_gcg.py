@@ -111,7 +111,7 @@ CallbackFactory = Callable[[str, int, int, int, Planner | None], DistanceEval]
 
 def schedule_point(text: str) -> tuple[int, float]:
     """``"STEP:VALUE"`` -> (env step, noise std or epsilon), for ``--exploration-schedule``
-    (GCG checks the values)."""
+    (GCG checks the steps and values)."""
     try:
         step, value = text.split(":")
         point = int(step), float(value)
@@ -119,8 +119,6 @@ def schedule_point(text: str) -> tuple[int, float]:
         raise argparse.ArgumentTypeError(
             f"{text!r} is not STEP:VALUE (an integer env step and a number, e.g. 25000:0.05)"
         ) from None
-    if point[0] < 0:
-        raise argparse.ArgumentTypeError(f"{text!r}: the env step must be >= 0")
     return point
 
 

@@ -37,7 +37,7 @@ PRESETS: dict[str, dict[str, Any]] = {
 class PiecewiseSchedule:
     """Piecewise-linear function of the env step, constant outside its points.
 
-    :param points: ``[(env_step, value), ...]`` with increasing env steps.
+    :param points: ``[(env_step, value), ...]`` with strictly increasing env steps >= 0.
     """
 
     def __init__(self, points: list[tuple[int, float]]) -> None:
@@ -46,6 +46,10 @@ class PiecewiseSchedule:
             raise ValueError(
                 f"schedule points {points!r} must be a non-empty list of "
                 "(env_step, value) pairs with strictly increasing env steps"
+            )
+        if steps[0] < 0:
+            raise ValueError(
+                f"schedule point {tuple(points[0])!r} is not allowed: env steps must be >= 0"
             )
         self.points = [(int(s), float(v)) for s, v in points]
 

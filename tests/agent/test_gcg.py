@@ -227,6 +227,10 @@ def test_nan_loss_stops_with_a_clear_error_and_keeps_the_weights(tmp_path, monke
         ({"planner": "mppi"}, "planner = 'mppi'"),
         ({"exploration_schedule": [(10, 1.0), (5, 0.1)]}, "strictly increasing"),
         (
+            {"exploration_schedule": [(-5, 0.25), (100, 0.1)]},
+            "schedule point (-5, 0.25) is not allowed: env steps must be >= 0",
+        ),
+        (
             {"exploration_schedule": [(0, 0.25), (100, -0.1)]},
             "exploration_schedule value -0.1 at env step 100 is not allowed: each value must be "
             "a std >= 0",

@@ -214,7 +214,10 @@ def test_learn_gcg_evaluates_with_the_eval_planner_and_trains_with_its_own(monke
         (["--eval-hold", "0"], "--eval-hold must be in [1, --horizon 16], got 0"),
         (["--rnn-units", "0"], "--rnn-units must be a positive integer, got 0"),
         (["--exploration-schedule", "0:0.25", "5000"], "'5000' is not STEP:VALUE"),
-        (["--exploration-schedule=-5:0.1"], "'-5:0.1': the env step must be >= 0"),
+        (
+            ["--exploration-schedule=-5:0.1"],
+            "--exploration-schedule: schedule point (-5, 0.1) is not allowed: env steps must be",
+        ),
         (["--exploration-schedule", "0:-0.1"], "value -0.1 at env step 0 is not allowed"),
         (["--exploration-schedule", "0:0.2", "0:0.1"], "with strictly increasing env steps"),
         (
