@@ -156,6 +156,7 @@ def run_seed(
         horizon=args.horizon,
         num_samples=args.num_samples,
         learning_starts=args.learning_starts,
+        random_hold=args.random_hold,
         gradient_steps=args.gradient_steps,
         batch_size=args.batch_size,
         learning_rate=(
@@ -257,6 +258,13 @@ def main(argv: list[str] | None = None, make_callback: CallbackFactory = Distanc
     parser.add_argument("--batch-size", type=int, default=32)
     parser.add_argument("--learning-rate", type=float, default=1e-4)
     parser.add_argument("--learning-starts", type=int, default=1000)
+    parser.add_argument(
+        "--random-hold",
+        type=int,
+        default=1,
+        help="env steps each random action before --learning-starts is held (GCG's "
+        "random_hold; default 1: a new draw every step, the paper's)",
+    )
     parser.add_argument(
         "--lr-schedule",
         choices=["constant", "linear"],

@@ -96,6 +96,10 @@ class GCG(OffPolicyAlgorithm):
     :param buffer_size: replay capacity in transitions.
     :param learning_starts: env steps of uniformly random actions before training and planning
         (training also waits until every env has stored more than ``horizon`` steps).
+    :param random_hold: env steps each uniformly random action before ``learning_starts`` is
+        held, per env, with a new draw after an episode ends. 1 (default, the paper): a new
+        draw at every step. With the random-shooting planner's ``hold``, the random phase drives
+        sequences drawn as the planner's candidates are.
     :param batch_size: windows per gradient step (paper: 32).
     :param gamma: discount of the value targets.
     :param train_freq: train every ``train_freq`` env steps (int or ``(n, "step"|"episode")``).
@@ -176,6 +180,7 @@ class GCG(OffPolicyAlgorithm):
         learning_rate: float | Schedule = 1e-4,
         buffer_size: int = 1_000_000,
         learning_starts: int = 1000,
+        random_hold: int = 1,
         batch_size: int = 32,
         gamma: float = 0.99,
         train_freq: int | tuple[int, str] = 1,
@@ -233,6 +238,18 @@ class GCG(OffPolicyAlgorithm):
                 f"[1, horizon = {self.horizon}]"
             )
         self.replan_interval = int(replan_interval)
+        if (
+            isinstance(random_hold, bool)
+            or not isinstance(random_hold, (int, np.integer))
+            or random_hold < 1
+        ):
+            raise ValueError(
+                f"random_hold = {random_hold!r} is not allowed: must be an integer >= 1 "
+                "(env steps each random action is held; 1: a new draw every step)"
+            )
+        self.random_hold = int(random_hold)
+        self._random_action: np.ndarray | None = None  # (n_envs, ...) held random actions
+        self._random_age = np.zeros(0, dtype=np.int64)  # steps each has been held
         self._plan: np.ndarray | None = None  # (n_envs, H, A) plans being executed
         self._plan_age = np.zeros(0, dtype=np.int64)  # actions of each plan executed so far
         self._episode_ended = np.zeros(0, dtype=bool)  # per env, at the last stored step
@@ -484,7 +501,7 @@ class GCG(OffPolicyAlgorithm):
     ) -> tuple[np.ndarray, np.ndarray]:
         """Random before ``learning_starts``; then the plan plus scheduled exploration."""
         if self.num_timesteps < learning_starts:
-            unscaled = np.array([self.action_space.sample() for _ in range(n_envs)])
+            unscaled = self._random_actions(n_envs)
             buffer_action = (
                 self.policy.scale_action(unscaled)
                 if isinstance(self.action_space, spaces.Box)
@@ -500,6 +517,26 @@ class GCG(OffPolicyAlgorithm):
             return actions, actions
         scaled = np.clip(first + rate * np.random.standard_normal(first.shape), -1.0, 1.0)
         return self.policy.unscale_action(scaled), scaled
+
+    def _random_actions(self, n_envs: int) -> np.ndarray:
+        """Uniform actions, one per env (n_envs, ...) unscaled: a new draw after
+        ``random_hold`` steps, or at once where the env's episode just ended."""
+        if self._random_action is None or len(self._random_action) != n_envs:
+            due = np.ones(n_envs, dtype=bool)
+        else:
+            due = self._random_age >= self.random_hold
+            if len(self._episode_ended) == n_envs:
+                due |= self._episode_ended
+        if due.any():
+            draws = np.array([self.action_space.sample() for _ in range(int(due.sum()))])
+            if due.all():
+                self._random_action, self._random_age = draws, np.zeros(n_envs, dtype=np.int64)
+            else:
+                assert self._random_action is not None
+                self._random_action[due], self._random_age[due] = draws, 0
+        assert self._random_action is not None
+        self._random_age += 1
+        return self._random_action.copy()
 
     def _planned_actions(self, n_envs: int) -> np.ndarray:
         """This step's action (n_envs, A) of each env's plan, scaled / indices: a new plan after
@@ -738,6 +775,8 @@ class GCG(OffPolicyAlgorithm):
             "_plan",
             "_plan_age",
             "_episode_ended",
+            "_random_action",
+            "_random_age",
             "_action_mirror",
         ]
 
