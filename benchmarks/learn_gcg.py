@@ -387,6 +387,7 @@ def main(argv: list[str] | None = None, make_callback: CallbackFactory = Distanc
             "mc_samples",
             "ensemble_size",
             "horizon",
+            "random_hold",
         ),
     )
     if args.rnn_units is not None:

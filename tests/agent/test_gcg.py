@@ -246,6 +246,9 @@ def test_nan_loss_stops_with_a_clear_error_and_keeps_the_weights(tmp_path, monke
         ({"replan_interval": 17}, "[1, horizon = 16]"),
         ({"replan_interval": True}, "replan_interval = True is not allowed"),
         ({"replan_interval": 2.0}, "replan_interval = 2.0 is not allowed"),
+        ({"random_hold": 0}, "random_hold = 0 is not allowed: must be an integer >= 1"),
+        ({"random_hold": 2.0}, "random_hold = 2.0 is not allowed"),
+        ({"random_hold": True}, "random_hold = True is not allowed"),
         (
             {"policy_kwargs": {"planning_dtype": "float16"}},
             "planning_dtype = 'float16' is not known: must be one of ['float32', 'bfloat16']",
@@ -634,6 +637,46 @@ def test_replan_interval_one_plans_at_every_step():
     model.policy.plan = lambda *a, **k: calls.append(1) or real_plan(*a, **k)
     model.learn(60)
     assert model.replan_interval == 1 and len(calls) == 60 - TINY["learning_starts"]
+
+
+def random_phase_actions(n_envs: int, random_hold: int) -> tuple[np.ndarray, np.ndarray]:
+    """The (steps, n_envs) steering and episode ends stored in 60 steps of the random phase."""
+    env = make_vec_env("GCGHallway-v0", n_envs=n_envs, env_kwargs={"max_episode_steps": 7})
+    model = tiny(env, learning_starts=10_000, random_hold=random_hold)
+    stored: list[tuple[np.ndarray, np.ndarray]] = []
+    real_store = model._store_transition
+
+    def storing(replay_buffer, buffer_action, new_obs, reward, dones, infos):
+        stored.append((np.array(buffer_action[:, 0]), np.array(dones)))
+        real_store(replay_buffer, buffer_action, new_obs, reward, dones, infos)
+
+    model._store_transition = storing
+    model.learn(60 * n_envs)
+    return np.array([a for a, _ in stored]), np.array([d for _, d in stored])
+
+
+def test_random_hold_holds_each_random_action_and_redraws_after_an_episode_ends():
+    """random_hold=3 on two envs whose episodes end every 7 steps or sooner: each env's random
+    action is held 3 steps, or fewer where its episode ended; the held actions are the draws of
+    random_hold=1 in the same order (one draw per env that is due, in env order)."""
+    actions, dones = random_phase_actions(2, 3)
+    every_step, _ = random_phase_actions(2, 1)
+    assert (np.diff(every_step, axis=0) != 0).all()  # the paper's: a new draw every step
+    draws, ended_mid_hold = [], 0
+    age, ended = np.full(2, 3), np.zeros(2, dtype=bool)
+    for step in range(len(actions)):
+        for i in range(2):
+            if age[i] >= 3 or ended[i]:
+                ended_mid_hold += ended[i] and age[i] < 3
+                draws.append(actions[step, i])
+                age[i] = 0
+            else:
+                assert actions[step, i] == actions[step - 1, i]
+            age[i] += 1
+        ended = dones[step]
+    assert ended_mid_hold > 0  # the 7-step episodes ended some holds early
+    np.testing.assert_array_equal(draws, every_step.reshape(-1)[: len(draws)])
+    assert 40 <= len(draws) < 80  # 120 steps: one draw per 3, and one per episode end
 
 
 def test_collision_fraction_trains_on_crash_windows(tmp_path):

@@ -213,6 +213,7 @@ def test_learn_gcg_evaluates_with_the_eval_planner_and_trains_with_its_own(monke
         (["--horizon", "4", "--hold", "5"], "--hold must be in [1, --horizon 4], got 5"),
         (["--eval-hold", "0"], "--eval-hold must be in [1, --horizon 16], got 0"),
         (["--rnn-units", "0"], "--rnn-units must be a positive integer, got 0"),
+        (["--random-hold", "0"], "--random-hold must be a positive integer, got 0"),
         (["--exploration-schedule", "0:0.25", "5000"], "'5000' is not STEP:VALUE"),
         (
             ["--exploration-schedule=-5:0.1"],
@@ -359,6 +360,16 @@ def test_learn_gcg_trains_with_adamw_and_its_weight_decay(tmp_path):
     optimizer = GCG.load(tmp_path / "model_seed_0", device="cpu").policy.optimizer
     assert type(optimizer) is th.optim.AdamW and optimizer.defaults["weight_decay"] == 0.05
     assert json.loads((tmp_path / "seed_0.json").read_text())["settings"]["weight_decay"] == 0.05
+
+
+def test_learn_gcg_holds_the_random_actions_before_learning_starts(tmp_path):
+    learn_gcg.main(
+        "--seeds 0 --steps 60 --eval-every 60 --eval-episodes 1 --num-samples 8 "
+        f"--learning-starts 40 --random-hold 4 --save --out {tmp_path}".split()
+    )
+    model = GCG.load(tmp_path / "model_seed_0", device="cpu")
+    assert model.random_hold == 4
+    assert json.loads((tmp_path / "seed_0.json").read_text())["settings"]["random_hold"] == 4
 
 
 def test_learn_gcg_trains_and_plans_with_a_bootstrap_ensemble_and_its_average(tmp_path):
