@@ -26,6 +26,7 @@ import numpy as np
 import torch as th
 
 import gcg_envs  # noqa: F401 - registers the env ids
+from benchmarks.options import add_episode_options, require_positive
 from gcg_agent import GCG
 from gcg_agent.planners import make_planner
 from gcg_envs.evaluation import evaluate_distance_batched
@@ -94,13 +95,10 @@ def run(
     the rows."""
     parser = argparse.ArgumentParser(description=description)
     parser.add_argument("model", type=Path)
-    parser.add_argument("--env", default="GCGHallway-v0")
     parser.add_argument("--variants", nargs="+", default=[default_variant])
-    parser.add_argument("--episodes", type=int, default=10)
-    parser.add_argument("--eval-seed", type=int, default=10_000, help="episode i: seed + i")
-    parser.add_argument("--threads", type=int, default=1)
-    parser.add_argument("--json", type=Path, help="also write the rows here")
+    add_episode_options(parser)
     args = parser.parse_args(argv)
+    require_positive(parser, args, ("episodes", "threads"))
     th.set_num_threads(args.threads)
     model = GCG.load(args.model, device="cpu")
     envs = [gym.make(args.env) for _ in range(args.episodes)]  # the episodes side by side

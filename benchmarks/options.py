@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 
 def require_positive(
@@ -13,3 +14,14 @@ def require_positive(
         value = getattr(args, name)
         if value < 1:
             parser.error(f"--{name.replace('_', '-')} must be a positive integer, got {value}")
+
+
+def add_episode_options(parser: argparse.ArgumentParser) -> None:
+    """The options of the benchmarks that drive fixed evaluation episodes: ``--env``,
+    ``--episodes``, ``--eval-seed``, ``--threads`` and ``--json``; check them with
+    :func:`require_positive` on ``("episodes", "threads")``."""
+    parser.add_argument("--env", default="GCGHallway-v0")
+    parser.add_argument("--episodes", type=int, default=10)
+    parser.add_argument("--eval-seed", type=int, default=10_000, help="episode i: seed + i")
+    parser.add_argument("--threads", type=int, default=1, help="torch threads")
+    parser.add_argument("--json", type=Path, help="also write the results here")

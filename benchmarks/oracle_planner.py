@@ -37,7 +37,7 @@ import torch as th
 from scipy.stats import rankdata
 
 import gcg_envs  # noqa: F401 - registers the env ids
-from benchmarks.options import require_positive
+from benchmarks.options import add_episode_options, require_positive
 from gcg_agent.planners import RandomShooting
 from gcg_envs.oracle import first_collisions_in_env
 
@@ -191,11 +191,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--variants", nargs="+", default=["k=256"])
     parser.add_argument("--model", type=Path, help="diagnose this GCG model instead")
-    parser.add_argument("--env", default="GCGHallway-v0")
-    parser.add_argument("--episodes", type=int, default=10)
-    parser.add_argument("--eval-seed", type=int, default=10_000, help="episode i: seed + i")
-    parser.add_argument("--threads", type=int, default=1)
-    parser.add_argument("--json", type=Path, help="also write the results here")
+    add_episode_options(parser)
     args = parser.parse_args(argv)
     require_positive(parser, args, ("episodes", "threads"))
     th.set_num_threads(args.threads)

@@ -115,7 +115,7 @@ def test_learn_gcg_writes_results_and_a_curve(tmp_path):
     assert (tmp_path / "learning_curve.png").stat().st_size > 1000
 
 
-def test_eval_planners_scores_one_model_with_each_planner(tmp_path):
+def test_eval_planners_scores_one_model_with_each_planner(tmp_path, capsys):
     from benchmarks import eval_planners
     from gcg_agent import GCG
 
@@ -136,6 +136,9 @@ def test_eval_planners_scores_one_model_with_each_planner(tmp_path):
     assert json.loads((tmp_path / "rows.json").read_text())["rows"][1]["variant"] == "hold:2"
     with pytest.raises(ValueError, match="planning_dtype = 'fp8' is not known"):
         eval_planners.main([str(tmp_path / "m.zip"), "--variants", "hold:2@fp8", "--episodes", "1"])
+    with pytest.raises(SystemExit):  # before loading the model
+        eval_planners.main([str(tmp_path / "missing.zip"), "--episodes", "0"])
+    assert "--episodes must be a positive integer, got 0" in capsys.readouterr().err
 
 
 def test_planning_precision_compares_the_picks_of_both_precisions(tmp_path, capsys):
