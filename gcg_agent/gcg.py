@@ -61,6 +61,23 @@ class PiecewiseSchedule:
         return f"PiecewiseSchedule({self.points})"
 
 
+def checked_int(
+    name: str, value: Any, low: int, high: tuple[str, int] | None = None, note: str = ""
+) -> int:
+    """``value`` as an ``int``, or a ``ValueError`` naming ``name`` and what is allowed: an
+    integer (not a bool) >= ``low`` and, with ``high = (its name, its value)``, <= that value;
+    ``note`` is appended to the message."""
+    allowed = (
+        f"an integer >= {low}" if high is None else f"an integer in [{low}, {high[0]} = {high[1]}]"
+    )
+    in_range = isinstance(value, (int, np.integer)) and low <= value <= (
+        value if high is None else high[1]
+    )
+    if isinstance(value, bool) or not in_range:
+        raise ValueError(f"{name} = {value!r} is not allowed: must be {allowed}{note}")
+    return int(value)
+
+
 class GCG(OffPolicyAlgorithm):
     """Generalized Computation Graph (GCG) agent.
 
@@ -226,28 +243,16 @@ class GCG(OffPolicyAlgorithm):
             ("ensemble_size", ensemble_size, 1),
             ("mc_samples", mc_samples, 1),
         ):
-            if not isinstance(value, (int, np.integer)) or value < low:
-                raise ValueError(f"{name} = {value!r} is not allowed: must be an integer >= {low}")
-        if (
-            isinstance(replan_interval, bool)
-            or not isinstance(replan_interval, (int, np.integer))
-            or not 1 <= replan_interval <= self.horizon
-        ):
-            raise ValueError(
-                f"replan_interval = {replan_interval!r} is not allowed: must be an integer in "
-                f"[1, horizon = {self.horizon}]"
-            )
-        self.replan_interval = int(replan_interval)
-        if (
-            isinstance(random_hold, bool)
-            or not isinstance(random_hold, (int, np.integer))
-            or random_hold < 1
-        ):
-            raise ValueError(
-                f"random_hold = {random_hold!r} is not allowed: must be an integer >= 1 "
-                "(env steps each random action is held; 1: a new draw every step)"
-            )
-        self.random_hold = int(random_hold)
+            checked_int(name, value, low)
+        self.replan_interval = checked_int(
+            "replan_interval", replan_interval, 1, ("horizon", self.horizon)
+        )
+        self.random_hold = checked_int(
+            "random_hold",
+            random_hold,
+            1,
+            note=" (env steps each random action is held; 1: a new draw every step)",
+        )
         self._random_action: np.ndarray | None = None  # (n_envs, ...) held random actions
         self._random_age = np.zeros(0, dtype=np.int64)  # steps each has been held
         self._plan: np.ndarray | None = None  # (n_envs, H, A) plans being executed
@@ -259,16 +264,9 @@ class GCG(OffPolicyAlgorithm):
                 "(0: no averaged weights)"
             )
         self.average_tau = float(average_tau)
-        if (
-            isinstance(augment_shift, bool)
-            or not isinstance(augment_shift, (int, np.integer))
-            or augment_shift < 0
-        ):
-            raise ValueError(
-                f"augment_shift = {augment_shift!r} is not allowed: must be an integer >= 0 "
-                "(pixels; 0: no augmentation)"
-            )
-        self.augment_shift = int(augment_shift)
+        self.augment_shift = checked_int(
+            "augment_shift", augment_shift, 0, note=" (pixels; 0: no augmentation)"
+        )
         self.augment_mirror = augment_mirror
         self._check_uncertainty(ensemble_size, dropout, mc_samples, risk_lambda, risk_const)
         if (ensemble_size > 1 or dropout or risk_lambda or risk_const or speed_cost) and (
