@@ -516,15 +516,21 @@ class GCG(OffPolicyAlgorithm):
         scaled = np.clip(first + rate * np.random.standard_normal(first.shape), -1.0, 1.0)
         return self.policy.unscale_action(scaled), scaled
 
+    def _due(self, held: np.ndarray | None, age: np.ndarray, limit: int, n_envs: int) -> np.ndarray:
+        """(n_envs,) bool: the envs whose ``held`` actions (or plans) need a new draw: all of
+        them at the first step, otherwise those held ``limit`` steps and those whose episode
+        just ended."""
+        if held is None or len(held) != n_envs:
+            return np.ones(n_envs, dtype=bool)
+        due = age >= limit
+        if len(self._episode_ended) == n_envs:
+            due |= self._episode_ended
+        return due
+
     def _random_actions(self, n_envs: int) -> np.ndarray:
         """Uniform actions, one per env (n_envs, ...) unscaled: a new draw after
         ``random_hold`` steps, or at once where the env's episode just ended."""
-        if self._random_action is None or len(self._random_action) != n_envs:
-            due = np.ones(n_envs, dtype=bool)
-        else:
-            due = self._random_age >= self.random_hold
-            if len(self._episode_ended) == n_envs:
-                due |= self._episode_ended
+        due = self._due(self._random_action, self._random_age, self.random_hold, n_envs)
         if due.any():
             draws = np.array([self.action_space.sample() for _ in range(int(due.sum()))])
             if due.all():
@@ -539,12 +545,7 @@ class GCG(OffPolicyAlgorithm):
     def _planned_actions(self, n_envs: int) -> np.ndarray:
         """This step's action (n_envs, A) of each env's plan, scaled / indices: a new plan after
         ``replan_interval`` executed actions, or at once where the env's episode just ended."""
-        if self._plan is None or len(self._plan) != n_envs:
-            due = np.ones(n_envs, dtype=bool)
-        else:
-            due = self._plan_age >= self.replan_interval
-            if len(self._episode_ended) == n_envs:
-                due |= self._episode_ended
+        due = self._due(self._plan, self._plan_age, self.replan_interval, n_envs)
         if due.any():
             assert self._last_obs is not None
             self.policy.set_training_mode(False)
