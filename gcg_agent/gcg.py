@@ -70,8 +70,8 @@ def checked_int(
     allowed = (
         f"an integer >= {low}" if high is None else f"an integer in [{low}, {high[0]} = {high[1]}]"
     )
-    in_range = isinstance(value, (int, np.integer)) and low <= value <= (
-        value if high is None else high[1]
+    in_range = (
+        isinstance(value, (int, np.integer)) and value >= low and (high is None or value <= high[1])
     )
     if isinstance(value, bool) or not in_range:
         raise ValueError(f"{name} = {value!r} is not allowed: must be {allowed}{note}")
