@@ -231,11 +231,12 @@ class GCG(OffPolicyAlgorithm):
             raise ValueError(f"preset = {preset!r} is not known: must be one of {list(PRESETS)}")
         settings = PRESETS[preset]
         self.preset = preset
-        self.horizon = int(settings["horizon"] if horizon is None else horizon)
+        self.horizon = checked_int(
+            "horizon", settings["horizon"] if horizon is None else horizon, 1
+        )
         self.objective = settings["objective"] if objective is None else objective
         self.bootstrap = bool(settings["bootstrap"] if bootstrap is None else bootstrap)
         for name, value, low in (
-            ("horizon", self.horizon, 1),
             ("num_samples", num_samples, 1),
             ("batch_size", batch_size, 1),
             ("target_update_interval", target_update_interval, 1),
@@ -258,7 +259,9 @@ class GCG(OffPolicyAlgorithm):
         self._plan: np.ndarray | None = None  # (n_envs, H, A) plans being executed
         self._plan_age = np.zeros(0, dtype=np.int64)  # actions of each plan executed so far
         self._episode_ended = np.zeros(0, dtype=bool)  # per env, at the last stored step
-        if not (isinstance(average_tau, (int, float)) and 0.0 <= average_tau <= 1.0):
+        if isinstance(average_tau, bool) or not (
+            isinstance(average_tau, (int, float)) and 0.0 <= average_tau <= 1.0
+        ):
             raise ValueError(
                 f"average_tau = {average_tau!r} is not allowed: must be a number in [0, 1] "
                 "(0: no averaged weights)"
