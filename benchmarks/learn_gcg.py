@@ -8,9 +8,9 @@ JSON per seed (atomically) and a learning-curve PNG.
 Usage::
 
     python -m benchmarks.learn_gcg --seeds 0 1 2 --steps 50000 --out results/learn_gcg
-    # docs/benchmarks.md's main command (the settings of its best run):
+    # docs/benchmarks.md's main command (run there as one invocation per seed):
     python -m benchmarks.learn_gcg --seeds 0 1 2 --steps 50000 --learning-rate 3e-4 --hold 2 \\
-        --save --threads 2 --out results/learn_gcg
+        --learning-starts 20000 --average-tau 0.001 --threads 2 --out results/learn_gcg
     python -m benchmarks.learn_gcg --plot results/learn_gcg   # only redraw the curve
 """
 
