@@ -37,7 +37,8 @@ PRESETS: dict[str, dict[str, Any]] = {
 class PiecewiseSchedule:
     """Piecewise-linear function of the env step, constant outside its points.
 
-    :param points: ``[(env_step, value), ...]`` with strictly increasing env steps >= 0.
+    :param points: ``[(env_step, value), ...]`` with strictly increasing env steps >= 0, whole
+        numbers (``2.5e4`` is read as 25000).
     """
 
     def __init__(self, points: list[tuple[int, float]]) -> None:
@@ -51,6 +52,13 @@ class PiecewiseSchedule:
             raise ValueError(
                 f"schedule point {tuple(points[0])!r} is not allowed: env steps must be >= 0"
             )
+        for point in points:
+            step = point[0]
+            if isinstance(step, bool) or not (math.isfinite(step) and step == int(step)):
+                raise ValueError(
+                    f"schedule point {tuple(point)!r} is not allowed: env steps must be whole "
+                    "numbers (such as 25000 or 2.5e4)"
+                )
         self.points = [(int(s), float(v)) for s, v in points]
 
     def __call__(self, step: int) -> float:

@@ -196,6 +196,8 @@ def test_exploration_schedules_and_resume_exactly(tmp_path):
     assert continuous.exploration_schedule(0) == 0.25
     assert continuous.exploration_schedule(25_000) == 0.05
     assert continuous.exploration_schedule(60_000) == 0.005
+    floats = tiny(gym.make("GCGHallway-v0"), exploration_schedule=[(0.0, 0.2), (1e4, 0.1)])
+    assert floats.exploration_schedule.points == [(0, 0.2), (10_000, 0.1)]  # whole-number floats
 
 
 def test_nan_loss_stops_with_a_clear_error_and_keeps_the_weights(tmp_path, monkeypatch):
@@ -230,6 +232,11 @@ def test_nan_loss_stops_with_a_clear_error_and_keeps_the_weights(tmp_path, monke
             {"exploration_schedule": [(-5, 0.25), (100, 0.1)]},
             "schedule point (-5, 0.25) is not allowed: env steps must be >= 0",
         ),
+        (
+            {"exploration_schedule": [(0, 0.25), (100.5, 0.1)]},
+            "schedule point (100.5, 0.1) is not allowed: env steps must be whole numbers",
+        ),
+        ({"exploration_schedule": [(False, 0.25), (10, 0.1)]}, "schedule point (False, 0.25)"),
         (
             {"exploration_schedule": [(0, 0.25), (100, -0.1)]},
             "exploration_schedule value -0.1 at env step 100 is not allowed: each value must be "
