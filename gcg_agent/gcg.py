@@ -410,7 +410,9 @@ class GCG(OffPolicyAlgorithm):
     def _check_uncertainty(
         ensemble_size: int, dropout: float, mc_samples: int, risk_lambda: float, risk_const: float
     ) -> None:
-        if not (isinstance(dropout, (int, float)) and 0.0 <= dropout < 1.0):
+        if isinstance(dropout, bool) or not (
+            isinstance(dropout, (int, float)) and 0.0 <= dropout < 1.0
+        ):
             raise ValueError(f"dropout = {dropout!r} is not allowed: must be a number in [0, 1)")
         if mc_samples > 1 and not dropout:
             raise ValueError(
@@ -418,7 +420,8 @@ class GCG(OffPolicyAlgorithm):
                 "gives the same prediction"
             )
         for name, value in (("risk_lambda", risk_lambda), ("risk_const", risk_const)):
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+            number = isinstance(value, (int, float)) and not isinstance(value, bool)
+            if not (number and math.isfinite(value) and value >= 0):
                 raise ValueError(f"{name} = {value!r} is not allowed: must be a finite number >= 0")
         if risk_lambda and ensemble_size == 1 and not dropout:
             raise ValueError(

@@ -252,6 +252,8 @@ def test_nan_loss_stops_with_a_clear_error_and_keeps_the_weights(tmp_path, monke
         ({"batch_size": False}, "batch_size = False is not allowed"),
         ({"ensemble_size": True}, "ensemble_size = True is not allowed"),
         ({"augment_shift": True}, "augment_shift = True is not allowed"),
+        ({"dropout": False}, "dropout = False is not allowed: must be a number in [0, 1)"),
+        ({"risk_lambda": True}, "risk_lambda = True is not allowed: must be a finite number >= 0"),
         ({"augment_shift": -2}, "augment_shift = -2 is not allowed: must be an integer >= 0"),
         ({"augment_shift": 1.5}, "augment_shift = 1.5 is not allowed"),
         ({"augment_mirror": [1]}, "augment_mirror = [1] is not allowed for Box(-1.0, 1.0, (1,)"),
