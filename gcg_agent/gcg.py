@@ -69,6 +69,11 @@ class PiecewiseSchedule:
         return f"PiecewiseSchedule({self.points})"
 
 
+def is_real(value: Any) -> bool:
+    """Whether ``value`` is a finite int or float, not a bool (GCG's float arguments)."""
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
 def checked_int(
     name: str, value: Any, low: int, high: tuple[str, int] | None = None, note: str = ""
 ) -> int:
@@ -267,9 +272,7 @@ class GCG(OffPolicyAlgorithm):
         self._plan: np.ndarray | None = None  # (n_envs, H, A) plans being executed
         self._plan_age = np.zeros(0, dtype=np.int64)  # actions of each plan executed so far
         self._episode_ended = np.zeros(0, dtype=bool)  # per env, at the last stored step
-        if isinstance(average_tau, bool) or not (
-            isinstance(average_tau, (int, float)) and 0.0 <= average_tau <= 1.0
-        ):
+        if not (is_real(average_tau) and 0.0 <= average_tau <= 1.0):
             raise ValueError(
                 f"average_tau = {average_tau!r} is not allowed: must be a number in [0, 1] "
                 "(0: no averaged weights)"
@@ -410,9 +413,7 @@ class GCG(OffPolicyAlgorithm):
     def _check_uncertainty(
         ensemble_size: int, dropout: float, mc_samples: int, risk_lambda: float, risk_const: float
     ) -> None:
-        if isinstance(dropout, bool) or not (
-            isinstance(dropout, (int, float)) and 0.0 <= dropout < 1.0
-        ):
+        if not (is_real(dropout) and 0.0 <= dropout < 1.0):
             raise ValueError(f"dropout = {dropout!r} is not allowed: must be a number in [0, 1)")
         if mc_samples > 1 and not dropout:
             raise ValueError(
@@ -420,8 +421,7 @@ class GCG(OffPolicyAlgorithm):
                 "gives the same prediction"
             )
         for name, value in (("risk_lambda", risk_lambda), ("risk_const", risk_const)):
-            number = isinstance(value, (int, float)) and not isinstance(value, bool)
-            if not (number and math.isfinite(value) and value >= 0):
+            if not (is_real(value) and value >= 0):
                 raise ValueError(f"{name} = {value!r} is not allowed: must be a finite number >= 0")
         if risk_lambda and ensemble_size == 1 and not dropout:
             raise ValueError(
