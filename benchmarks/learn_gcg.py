@@ -156,6 +156,7 @@ def run_seed(
         horizon=args.horizon,
         num_samples=args.num_samples,
         learning_starts=args.learning_starts,
+        random_steps=args.random_steps,
         random_hold=args.random_hold,
         gradient_steps=args.gradient_steps,
         batch_size=args.batch_size,
@@ -258,6 +259,12 @@ def main(argv: list[str] | None = None, make_callback: CallbackFactory = Distanc
     parser.add_argument("--batch-size", type=int, default=32)
     parser.add_argument("--learning-rate", type=float, default=1e-4)
     parser.add_argument("--learning-starts", type=int, default=1000)
+    parser.add_argument(
+        "--random-steps",
+        type=int,
+        help="env steps of uniformly random actions at the start (GCG's random_steps; "
+        "default: --learning-starts)",
+    )
     parser.add_argument(
         "--random-hold",
         type=int,
@@ -392,6 +399,8 @@ def main(argv: list[str] | None = None, make_callback: CallbackFactory = Distanc
     )
     if args.rnn_units is not None:
         require_positive(parser, args, ("rnn_units",))
+    if args.random_steps is not None and args.random_steps < 0:
+        parser.error(f"--random-steps must be >= 0, got {args.random_steps}")
     # The env's action space for the checks that need it: built once, and only if one does.
     needs_space = args.exploration_schedule is not None or args.augment_mirror is not None
     action_space = gym.make(args.env).action_space if needs_space else None

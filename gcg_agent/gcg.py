@@ -124,11 +124,15 @@ class GCG(OffPolicyAlgorithm):
     :param bootstrap: override whether b-hat is trained to a bootstrapped double-Q target.
     :param learning_rate: Adam learning rate, constant or schedule (paper: 1e-4).
     :param buffer_size: replay capacity in transitions.
-    :param learning_starts: env steps of uniformly random actions before training and planning
-        (training also waits until every env has stored more than ``horizon`` steps).
-    :param random_hold: env steps each uniformly random action before ``learning_starts`` is
-        held, per env, with a new draw after an episode ends. 1 (default, the paper): a new
-        draw at every step. With the random-shooting planner's ``hold``, the random phase drives
+    :param learning_starts: env steps before the first gradient step, and of uniformly random
+        actions unless ``random_steps`` is given (training also waits until every env has
+        stored more than ``horizon`` steps).
+    :param random_steps: env steps of uniformly random actions at the start, before planning
+        (None, default: ``learning_starts``). Larger than ``learning_starts``: the model trains
+        on the random data while it is collected; smaller: it plans with untrained weights.
+    :param random_hold: env steps each uniformly random action of the random phase is held,
+        per env, with a new draw after an episode ends. 1 (default, the paper): a new draw at
+        every step. With the random-shooting planner's ``hold``, the random phase drives
         sequences drawn as the planner's candidates are.
     :param batch_size: windows per gradient step (paper: 32).
     :param gamma: discount of the value targets.
@@ -210,6 +214,7 @@ class GCG(OffPolicyAlgorithm):
         learning_rate: float | Schedule = 1e-4,
         buffer_size: int = 1_000_000,
         learning_starts: int = 1000,
+        random_steps: int | None = None,
         random_hold: int = 1,
         batch_size: int = 32,
         gamma: float = 0.99,
@@ -260,6 +265,9 @@ class GCG(OffPolicyAlgorithm):
             checked_int(name, value, low)
         self.replan_interval = checked_int(
             "replan_interval", replan_interval, 1, ("horizon", self.horizon)
+        )
+        self.random_steps = (
+            None if random_steps is None else checked_int("random_steps", random_steps, 0)
         )
         self.random_hold = checked_int(
             "random_hold",
@@ -511,8 +519,9 @@ class GCG(OffPolicyAlgorithm):
     def _sample_action(
         self, learning_starts: int, action_noise: Any = None, n_envs: int = 1
     ) -> tuple[np.ndarray, np.ndarray]:
-        """Random before ``learning_starts``; then the plan plus scheduled exploration."""
-        if self.num_timesteps < learning_starts:
+        """Random for the first :attr:`random_phase` env steps; then the plan plus scheduled
+        exploration. (``learning_starts``, SB3's argument, is ignored for ``random_phase``.)"""
+        if self.num_timesteps < self.random_phase:
             unscaled = self._random_actions(n_envs)
             buffer_action = (
                 self.policy.scale_action(unscaled)
@@ -529,6 +538,12 @@ class GCG(OffPolicyAlgorithm):
             return actions, actions
         scaled = np.clip(first + rate * np.random.standard_normal(first.shape), -1.0, 1.0)
         return self.policy.unscale_action(scaled), scaled
+
+    @property
+    def random_phase(self) -> int:
+        """Env steps of uniformly random actions: ``random_steps``, else ``learning_starts``."""
+        steps = getattr(self, "random_steps", None)  # None in models saved before it existed
+        return self.learning_starts if steps is None else steps
 
     def _due(self, held: np.ndarray | None, age: np.ndarray, limit: int, n_envs: int) -> np.ndarray:
         """(n_envs,) bool: the envs whose ``held`` actions (or plans) need a new draw: all of

@@ -655,6 +655,33 @@ def test_replan_interval_one_plans_at_every_step():
     assert model.replan_interval == 1 and len(calls) == 60 - TINY["learning_starts"]
 
 
+@pytest.mark.parametrize("random_steps", [55, 25])
+def test_random_steps_sets_the_random_phase_apart_from_learning_starts(random_steps, tmp_path):
+    """random_steps=55 with learning_starts=40: gradient steps from step 41 on while the actions
+    stay uniformly random until step 55 (no plan before); random_steps=25: plans from step 26 on
+    with untrained weights. Kept by save/load; None (default) is learning_starts."""
+    model = tiny(gym.make("GCGHallwayDiscrete-v0"), random_steps=random_steps)
+    plans, updates = [], []
+    real_plan, real_train = model.policy.plan, model.train
+    model.policy.plan = lambda *a, **k: plans.append(model.num_timesteps) or real_plan(*a, **k)
+    model.train = lambda *a, **k: updates.append(model.num_timesteps) or real_train(*a, **k)
+    model.learn(70)
+    assert plans == list(range(random_steps, 70))
+    assert updates == list(range(TINY["learning_starts"] + 1, 71))
+    assert model._n_updates == 70 - TINY["learning_starts"]
+    del model.policy.plan, model.train
+    model.save(tmp_path / "m")
+    assert GCG.load(tmp_path / "m", device="cpu").random_phase == random_steps
+    assert tiny(gym.make("GCGHallwayDiscrete-v0")).random_phase == TINY["learning_starts"]
+
+
+@pytest.mark.parametrize("value", [-1, 2.5, True])
+def test_bad_random_steps_are_clear_errors(value):
+    message = f"random_steps = {value!r} is not allowed: must be an integer >= 0"
+    with pytest.raises(ValueError, match=re.escape(message)):
+        tiny(gym.make("GCGHallway-v0"), random_steps=value)
+
+
 def random_phase_actions(n_envs: int, random_hold: int) -> tuple[np.ndarray, np.ndarray]:
     """The (steps, n_envs) steering and episode ends stored in 60 steps of the random phase."""
     env = make_vec_env("GCGHallway-v0", n_envs=n_envs, env_kwargs={"max_episode_steps": 7})
