@@ -520,7 +520,7 @@ class GCG(OffPolicyAlgorithm):
         self, learning_starts: int, action_noise: Any = None, n_envs: int = 1
     ) -> tuple[np.ndarray, np.ndarray]:
         """Random for the first :attr:`random_phase` env steps; then the plan plus scheduled
-        exploration. (``learning_starts``, SB3's argument, is ignored for ``random_phase``.)"""
+        exploration. SB3 passes ``learning_starts``, the default of :attr:`random_phase`."""
         if self.num_timesteps < self.random_phase:
             unscaled = self._random_actions(n_envs)
             buffer_action = (
@@ -542,7 +542,7 @@ class GCG(OffPolicyAlgorithm):
     @property
     def random_phase(self) -> int:
         """Env steps of uniformly random actions: ``random_steps``, else ``learning_starts``."""
-        steps = getattr(self, "random_steps", None)  # None in models saved before it existed
+        steps = getattr(self, "random_steps", None)  # objects restored without __init__ lack it
         return self.learning_starts if steps is None else steps
 
     def _due(self, held: np.ndarray | None, age: np.ndarray, limit: int, n_envs: int) -> np.ndarray:
