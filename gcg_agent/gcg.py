@@ -542,8 +542,7 @@ class GCG(OffPolicyAlgorithm):
     @property
     def random_phase(self) -> int:
         """Env steps of uniformly random actions: ``random_steps``, else ``learning_starts``."""
-        steps = getattr(self, "random_steps", None)  # objects restored without __init__ lack it
-        return self.learning_starts if steps is None else steps
+        return self.learning_starts if self.random_steps is None else self.random_steps
 
     def _due(self, held: np.ndarray | None, age: np.ndarray, limit: int, n_envs: int) -> np.ndarray:
         """(n_envs,) bool: the envs whose ``held`` actions (or plans) need a new draw: all of

@@ -265,6 +265,9 @@ def test_nan_loss_stops_with_a_clear_error_and_keeps_the_weights(tmp_path, monke
         ({"random_hold": 0}, "random_hold = 0 is not allowed: must be an integer >= 1"),
         ({"random_hold": 2.0}, "random_hold = 2.0 is not allowed"),
         ({"random_hold": True}, "random_hold = True is not allowed"),
+        ({"random_steps": -1}, "random_steps = -1 is not allowed: must be an integer >= 0"),
+        ({"random_steps": 2.5}, "random_steps = 2.5 is not allowed: must be an integer >= 0"),
+        ({"random_steps": True}, "random_steps = True is not allowed: must be an integer >= 0"),
         (
             {"policy_kwargs": {"planning_dtype": "float16"}},
             "planning_dtype = 'float16' is not known: must be one of ['float32', 'bfloat16']",
@@ -673,13 +676,6 @@ def test_random_steps_sets_the_random_phase_apart_from_learning_starts(random_st
     model.save(tmp_path / "m")
     assert GCG.load(tmp_path / "m", device="cpu").random_phase == random_steps
     assert tiny(gym.make("GCGHallwayDiscrete-v0")).random_phase == TINY["learning_starts"]
-
-
-@pytest.mark.parametrize("value", [-1, 2.5, True])
-def test_bad_random_steps_are_clear_errors(value):
-    message = f"random_steps = {value!r} is not allowed: must be an integer >= 0"
-    with pytest.raises(ValueError, match=re.escape(message)):
-        tiny(gym.make("GCGHallway-v0"), random_steps=value)
 
 
 def random_phase_actions(n_envs: int, random_hold: int) -> tuple[np.ndarray, np.ndarray]:
