@@ -173,6 +173,7 @@ def run_seed(
         ),
         replan_interval=args.replan_interval,
         average_tau=args.average_tau,
+        explore_with_average=args.explore_with_average,
         augment_shift=args.augment_shift,
         augment_mirror=args.augment_mirror,
         replay_buffer_kwargs={"collision_fraction": args.collision_fraction},
@@ -314,6 +315,12 @@ def main(argv: list[str] | None = None, make_callback: CallbackFactory = Distanc
         help="evaluate with a running average of the weights (GCG's average_tau; 0: online)",
     )
     parser.add_argument(
+        "--explore-with-average",
+        action="store_true",
+        help="explore with the averaged weights too (GCG's explore_with_average; needs "
+        "--average-tau above 0)",
+    )
+    parser.add_argument(
         "--augment-shift",
         type=int,
         default=0,
@@ -399,8 +406,12 @@ def main(argv: list[str] | None = None, make_callback: CallbackFactory = Distanc
     )
     if args.rnn_units is not None:
         require_positive(parser, args, ("rnn_units",))
-    if args.random_steps is not None and args.random_steps < 0:
-        parser.error(f"--random-steps must be >= 0, got {args.random_steps}")
+    for name in ("learning_starts", "random_steps"):
+        value = getattr(args, name)
+        if value is not None and value < 0:
+            parser.error(f"--{name.replace('_', '-')} must be >= 0, got {value}")
+    if args.explore_with_average and not args.average_tau > 0:
+        parser.error(f"--explore-with-average needs --average-tau above 0, got {args.average_tau}")
     # The env's action space for the checks that need it: built once, and only if one does.
     needs_space = args.exploration_schedule is not None or args.augment_mirror is not None
     action_space = gym.make(args.env).action_space if needs_space else None

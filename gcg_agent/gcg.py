@@ -147,6 +147,9 @@ class GCG(OffPolicyAlgorithm):
         the average moves ``max(average_tau, 1 / n)`` of the way to the online weights (the plain
         mean of the first 1 / tau steps, then an exponential average over about 1 / tau steps).
         0 (default, the paper): deterministic predictions use the online weights.
+    :param explore_with_average: exploration plans (the training data's) score with the
+        averaged weights too, noise added as before; needs ``average_tau > 0``. False (default):
+        they score with the online weights.
     :param augment_shift: training images are shifted by up to this many pixels in each
         direction, each window by its own random draw, edges repeated (DrQ's random shift,
         :func:`~gcg_agent.augmentation.random_shift`); needs image observations. Planning sees
@@ -224,6 +227,7 @@ class GCG(OffPolicyAlgorithm):
         target_num_samples: int = 128,
         max_grad_norm: float = 10.0,
         average_tau: float = 0.0,
+        explore_with_average: bool = False,
         augment_shift: int = 0,
         augment_mirror: list[int] | None = None,
         exploration_schedule: list[tuple[int, float]] | None = None,
@@ -286,6 +290,12 @@ class GCG(OffPolicyAlgorithm):
                 "(0: no averaged weights)"
             )
         self.average_tau = float(average_tau)
+        if not isinstance(explore_with_average, bool) or (explore_with_average and not average_tau):
+            raise ValueError(
+                f"explore_with_average = {explore_with_average!r} is not allowed with "
+                f"average_tau = {average_tau!r}: must be a bool, and True needs average_tau > 0"
+            )
+        self.explore_with_average = explore_with_average
         self.augment_shift = checked_int(
             "augment_shift", augment_shift, 0, note=" (pixels; 0: no augmentation)"
         )
@@ -578,7 +588,8 @@ class GCG(OffPolicyAlgorithm):
             assert self._last_obs is not None
             self.policy.set_training_mode(False)
             obs, _ = self.policy.obs_to_tensor(self._last_obs)
-            best = self.policy.plan(obs, deterministic=False)[0].cpu().numpy()
+            model = self.policy.model_average if self.explore_with_average else None
+            best = self.policy.plan(obs, deterministic=False, model=model)[0].cpu().numpy()
             if due.all():  # the first plan, and every step with replan_interval=1
                 self._plan, self._plan_age = best, np.zeros(n_envs, dtype=np.int64)
             else:

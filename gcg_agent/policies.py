@@ -583,15 +583,20 @@ class GCGPolicy(BasePolicy):
 
     @th.no_grad()
     def plan(
-        self, obs: PyTorchObs, deterministic: bool = True, warm_start: th.Tensor | None = None
+        self,
+        obs: PyTorchObs,
+        deterministic: bool = True,
+        warm_start: th.Tensor | None = None,
+        model: GCGModel | GCGEnsemble | None = None,
     ) -> tuple[th.Tensor, th.Tensor | None]:
         """Best action sequences (B, H, A) in the model's action format, and the planner state.
 
         Deterministic planning draws one set of samples from a fixed seed and scores it for every
         observation, so an observation's plan does not depend on the others in the batch; it
-        scores with :meth:`planning_model` (the averaged weights when ``use_average`` is set).
+        scores with ``model``, by default :meth:`planning_model` (the averaged weights when
+        ``use_average`` is set).
         """
-        model = self.planning_model(deterministic)
+        model = self.planning_model(deterministic) if model is None else model
         state = self.encode(obs, model)
         scales = self.dropout_scales(deterministic)
         return self.planner.plan(

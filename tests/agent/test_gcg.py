@@ -269,6 +269,12 @@ def test_nan_loss_stops_with_a_clear_error_and_keeps_the_weights(tmp_path, monke
         ({"random_steps": 2.5}, "random_steps = 2.5 is not allowed: must be an integer >= 0"),
         ({"random_steps": True}, "random_steps = True is not allowed: must be an integer >= 0"),
         (
+            {"explore_with_average": True},
+            "explore_with_average = True is not allowed with average_tau = 0.0: must be a bool, "
+            "and True needs average_tau > 0",
+        ),
+        ({"explore_with_average": 1, "average_tau": 0.01}, "explore_with_average = 1 is not"),
+        (
             {"policy_kwargs": {"planning_dtype": "float16"}},
             "planning_dtype = 'float16' is not known: must be one of ['float32', 'bfloat16']",
         ),
@@ -656,6 +662,30 @@ def test_replan_interval_one_plans_at_every_step():
     model.policy.plan = lambda *a, **k: calls.append(1) or real_plan(*a, **k)
     model.learn(60)
     assert model.replan_interval == 1 and len(calls) == 60 - TINY["learning_starts"]
+
+
+@pytest.mark.parametrize("explore_with_average", [False, True])
+def test_explore_with_average_chooses_the_weights_of_exploration_plans(
+    explore_with_average, tmp_path
+):
+    """Exploration plans score with the online weights by default, with the averaged weights
+    under explore_with_average (kept by save/load); the two differ once trained."""
+    env = gym.make("GCGHallway-v0")
+    model = tiny(env, average_tau=0.05, explore_with_average=explore_with_average)
+    used = []
+    real = model.policy.score_sequences
+    model.policy.score_sequences = lambda state, c, m, *a: used.append(m) or real(state, c, m, *a)
+    model.learn(60)
+    policy = model.policy
+    assert len(used) == 60 - TINY["learning_starts"]
+    assert all(m is (policy.model_average if explore_with_average else policy.model) for m in used)
+    online, average = (
+        th.cat([p.flatten() for p in m.parameters()]) for m in (policy.model, policy.model_average)
+    )
+    assert not th.equal(online, average)
+    del model.policy.score_sequences
+    model.save(tmp_path / "m")
+    assert GCG.load(tmp_path / "m", device="cpu").explore_with_average is explore_with_average
 
 
 @pytest.mark.parametrize("random_steps", [55, 25])

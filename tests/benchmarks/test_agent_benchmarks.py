@@ -217,6 +217,9 @@ def test_learn_gcg_evaluates_with_the_eval_planner_and_trains_with_its_own(monke
         (["--eval-hold", "0"], "--eval-hold must be in [1, --horizon 16], got 0"),
         (["--rnn-units", "0"], "--rnn-units must be a positive integer, got 0"),
         (["--random-hold", "0"], "--random-hold must be a positive integer, got 0"),
+        (["--learning-starts", "-1"], "--learning-starts must be >= 0, got -1"),
+        (["--random-steps", "-5"], "--random-steps must be >= 0, got -5"),
+        (["--explore-with-average"], "--explore-with-average needs --average-tau above 0, got 0.0"),
         (["--exploration-schedule", "0:0.25", "5000"], "'5000' is not STEP:VALUE"),
         (
             ["--exploration-schedule=-5:0.1"],
