@@ -20,6 +20,8 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 
+from gcg_agent.checks import checked_int
+
 __all__ = ["ActionMirror", "mirror_images", "random_shift"]
 
 
@@ -37,8 +39,7 @@ def random_shift(
     :return: a new tensor of the same shape and dtype; every stacked frame of one image moves by
         the same shift.
     """
-    if isinstance(max_shift, bool) or not isinstance(max_shift, int) or max_shift < 0:
-        raise ValueError(f"max_shift = {max_shift!r} is not allowed: must be an integer >= 0")
+    max_shift = checked_int("max_shift", max_shift, 0)
     if images.dim() != 4:
         raise ValueError(f"random_shift needs images (N, C, H, W), got shape {tuple(images.shape)}")
     if max_shift == 0:

@@ -17,6 +17,7 @@ from torch.nn import functional
 
 from gcg_agent.augmentation import ActionMirror, mirror_images, random_shift
 from gcg_agent.buffers import SequenceReplayBuffer, SequenceSamples
+from gcg_agent.checks import checked_int, is_real
 from gcg_agent.policies import CnnPolicy, GCGPolicy, MlpPolicy
 from gcg_agent.uncertainty import GCGEnsemble
 
@@ -67,28 +68,6 @@ class PiecewiseSchedule:
 
     def __repr__(self) -> str:
         return f"PiecewiseSchedule({self.points})"
-
-
-def is_real(value: Any) -> bool:
-    """Whether ``value`` is a finite int or float, not a bool (GCG's float arguments)."""
-    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-
-
-def checked_int(
-    name: str, value: Any, low: int, high: tuple[str, int] | None = None, note: str = ""
-) -> int:
-    """``value`` as an ``int``, or a ``ValueError`` naming ``name`` and what is allowed: an
-    integer (not a bool) >= ``low`` and, with ``high = (its name, its value)``, <= that value;
-    ``note`` is appended to the message."""
-    allowed = (
-        f"an integer >= {low}" if high is None else f"an integer in [{low}, {high[0]} = {high[1]}]"
-    )
-    in_range = (
-        isinstance(value, (int, np.integer)) and value >= low and (high is None or value <= high[1])
-    )
-    if isinstance(value, bool) or not in_range:
-        raise ValueError(f"{name} = {value!r} is not allowed: must be {allowed}{note}")
-    return int(value)
 
 
 class GCG(OffPolicyAlgorithm):

@@ -19,6 +19,8 @@ from collections.abc import Callable
 import torch as th
 from gymnasium import spaces
 
+from gcg_agent.checks import checked_int
+
 __all__ = ["CEM", "PLANNERS", "Planner", "RandomShooting", "make_planner"]
 
 ScoreFn = Callable[[th.Tensor], th.Tensor]
@@ -95,9 +97,7 @@ class RandomShooting(Planner):
         self, action_space: spaces.Space, horizon: int, num_samples: int, hold: int = 1
     ) -> None:
         super().__init__(action_space, horizon, num_samples)
-        if isinstance(hold, bool) or not isinstance(hold, int) or not 1 <= hold <= horizon:
-            raise ValueError(f"hold = {hold!r} is not allowed: must be an integer in [1, H]")
-        self.hold = hold
+        self.hold = checked_int("hold", hold, 1, ("H", horizon))
 
     def plan(
         self,
