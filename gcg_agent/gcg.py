@@ -122,9 +122,10 @@ class GCG(OffPolicyAlgorithm):
         at the next state (all sequences when a Discrete space has fewer).
     :param max_grad_norm: gradient-norm clipping.
     :param average_tau: tau of a running (Polyak) average of the weights that deterministic
-        predictions plan with; exploration plans with the online weights. After gradient step n
-        the average moves ``max(average_tau, 1 / n)`` of the way to the online weights (the plain
-        mean of the first 1 / tau steps, then an exponential average over about 1 / tau steps).
+        predictions plan with; exploration plans with the online weights (unless
+        ``explore_with_average``). After gradient step n the average moves ``max(average_tau,
+        1 / n)`` of the way to the online weights (the plain mean of the first 1 / tau steps,
+        then an exponential average over about 1 / tau steps).
         0 (default, the paper): deterministic predictions use the online weights.
     :param explore_with_average: exploration plans (the training data's) score with the
         averaged weights too, noise added as before; needs ``average_tau > 0``. False (default):
