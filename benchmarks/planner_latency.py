@@ -13,6 +13,7 @@ Usage::
     python -m benchmarks.planner_latency                      # K = 4096, H = 16
     python -m benchmarks.planner_latency --num-samples 1024 --repeats 5
     python -m benchmarks.planner_latency --planning-dtype bfloat16
+    python -m benchmarks.planner_latency --rnn-units 32       # a smaller LSTM
 """
 
 from __future__ import annotations
@@ -119,9 +120,16 @@ def main(argv: list[str] | None = None) -> dict:
         default="float32",
         help="precision of the sequence scoring (GCGPolicy's planning_dtype)",
     )
+    parser.add_argument(
+        "--rnn-units",
+        type=int,
+        help="LSTM hidden size (GCGPolicy's rnn_units; default: GCGPolicy's, the paper's 64)",
+    )
     parser.add_argument("--json", type=Path)
     args = parser.parse_args(argv)
     require_positive(parser, args, ("num_samples", "horizon", "repeats", "threads"))
+    if args.rnn_units is not None:
+        require_positive(parser, args, ("rnn_units",))
     if args.fused_rows is not None and args.fused_rows < 0:
         parser.error(f"--fused-rows must be 0 or more, got {args.fused_rows}")
     th.set_num_threads(args.threads)
@@ -133,7 +141,10 @@ def main(argv: list[str] | None = None) -> dict:
         num_samples=args.num_samples,
         device="cpu",
         seed=0,
-        policy_kwargs={"planning_dtype": args.planning_dtype},
+        policy_kwargs={
+            "planning_dtype": args.planning_dtype,
+            **({} if args.rnn_units is None else {"rnn_units": args.rnn_units}),
+        },
     )
     obs, _ = env.reset(seed=0)
     net = model.policy.model
@@ -157,6 +168,7 @@ def main(argv: list[str] | None = None) -> dict:
         "threads": args.threads,
         "num_samples": args.num_samples,
         "horizon": args.horizon,
+        "rnn_units": net.rnn_units,
         "fused_rows": net.fused_rows,
         "planning_dtype": args.planning_dtype,
         "plan_ms_median": plan_ms,

@@ -56,6 +56,21 @@ def test_planner_latency_can_time_the_chunked_loop_and_rejects_negative_rows(cap
     assert "--fused-rows must be 0 or more, got -1" in capsys.readouterr().err
 
 
+def test_planner_latency_times_a_smaller_lstm_and_counts_its_flops(capsys):
+    """--rnn-units 32: the model's LSTM has 32 units, and the plan's FLOP count shrinks by the
+    gate products' difference, (16 + 64) x 256 - (16 + 32) x 128 per sequence step, the head's
+    first layer's, (64 - 32) x 32, and, once per plan, the initial state's, 128 x (128 - 64)."""
+    args = ["--num-samples", "32", "--horizon", "2", "--repeats", "1", "--threads", "1"]
+    small, full = (planner_latency.main([*args, *extra]) for extra in (["--rnn-units", "32"], []))
+    assert small["rnn_units"] == 32 and full["rnn_units"] == 64
+    per_step = (16 + 64) * 256 - (16 + 32) * 128 + (64 - 32) * 32
+    expected = 2 * (per_step * 32 * 2 + 128 * (128 - 64))
+    assert (full["plan_gflop"] - small["plan_gflop"]) * 1e9 == pytest.approx(expected)
+    with pytest.raises(SystemExit):
+        planner_latency.main([*args, "--rnn-units", "0"])
+    assert "--rnn-units must be a positive integer, got 0" in capsys.readouterr().err
+
+
 def test_rollout_paths_times_each_path_per_k(tmp_path, capsys, monkeypatch):
     kernel_calls = []
     unpatched = GCGModel._lstm_outputs
