@@ -624,8 +624,8 @@ def test_replan_interval_executes_each_plan_for_that_many_steps(tmp_path):
     plans: list[np.ndarray] = []
     real_plan = model.policy.plan
 
-    def recording(obs, deterministic=True, warm_start=None):
-        best, state = real_plan(obs, deterministic, warm_start)
+    def recording(obs, deterministic=True, warm_start=None, model=None):
+        best, state = real_plan(obs, deterministic, warm_start, model)
         plans.append(best.numpy().copy())
         return best, state
 
