@@ -35,7 +35,7 @@ from stable_baselines3.common.utils import LinearSchedule
 
 import gcg_envs
 from benchmarks.eval_planners import planner_of
-from benchmarks.options import require_positive
+from benchmarks.options import add_rnn_units_option, require_positive
 from gcg_agent import GCG, PRESETS, PiecewiseSchedule
 from gcg_agent.augmentation import ActionMirror
 from gcg_agent.encoders import ConvEncoder
@@ -294,11 +294,7 @@ def main(argv: list[str] | None = None, make_callback: CallbackFactory = Distanc
         "continuous actions or the epsilon of discrete ones (GCG's exploration_schedule; "
         "default: GCG's, for GCGHallway-v0 0:0.25 25000:0.05 50000:0.005)",
     )
-    parser.add_argument(
-        "--rnn-units",
-        type=int,
-        help="LSTM hidden size (GCGPolicy's rnn_units; default: GCGPolicy's, the paper's 64)",
-    )
+    add_rnn_units_option(parser)
     for name, default in (("kernels", "8 4 3"), ("strides", "4 2 1")):
         parser.add_argument(
             f"--conv-{name}",
@@ -402,10 +398,9 @@ def main(argv: list[str] | None = None, make_callback: CallbackFactory = Distanc
             "ensemble_size",
             "horizon",
             "random_hold",
+            "rnn_units",
         ),
     )
-    if args.rnn_units is not None:
-        require_positive(parser, args, ("rnn_units",))
     for name in ("learning_starts", "random_steps"):
         value = getattr(args, name)
         if value is not None and value < 0:

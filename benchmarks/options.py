@@ -9,11 +9,22 @@ from pathlib import Path
 def require_positive(
     parser: argparse.ArgumentParser, args: argparse.Namespace, names: tuple[str, ...]
 ) -> None:
-    """Exit through ``parser.error`` naming the first of the integer options ``names`` below 1."""
+    """Exit through ``parser.error`` naming the first of the integer options ``names`` below 1;
+    an option left at a default of None (not given) is not checked."""
     for name in names:
         value = getattr(args, name)
-        if value < 1:
+        if value is not None and value < 1:
             parser.error(f"--{name.replace('_', '-')} must be a positive integer, got {value}")
+
+
+def add_rnn_units_option(parser: argparse.ArgumentParser) -> None:
+    """``--rnn-units``, GCGPolicy's LSTM size (default None: GCGPolicy's); check it with
+    :func:`require_positive`."""
+    parser.add_argument(
+        "--rnn-units",
+        type=int,
+        help="LSTM hidden size (GCGPolicy's rnn_units; default: GCGPolicy's, the paper's 64)",
+    )
 
 
 def add_episode_options(parser: argparse.ArgumentParser) -> None:

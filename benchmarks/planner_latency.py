@@ -32,7 +32,7 @@ import torch as th
 from torch import nn
 
 import gcg_envs
-from benchmarks.options import require_positive
+from benchmarks.options import add_rnn_units_option, require_positive
 from gcg_agent import GCG
 from gcg_agent.policies import PLANNING_DTYPES, GCGModel
 
@@ -120,16 +120,10 @@ def main(argv: list[str] | None = None) -> dict:
         default="float32",
         help="precision of the sequence scoring (GCGPolicy's planning_dtype)",
     )
-    parser.add_argument(
-        "--rnn-units",
-        type=int,
-        help="LSTM hidden size (GCGPolicy's rnn_units; default: GCGPolicy's, the paper's 64)",
-    )
+    add_rnn_units_option(parser)
     parser.add_argument("--json", type=Path)
     args = parser.parse_args(argv)
-    require_positive(parser, args, ("num_samples", "horizon", "repeats", "threads"))
-    if args.rnn_units is not None:
-        require_positive(parser, args, ("rnn_units",))
+    require_positive(parser, args, ("num_samples", "horizon", "repeats", "threads", "rnn_units"))
     if args.fused_rows is not None and args.fused_rows < 0:
         parser.error(f"--fused-rows must be 0 or more, got {args.fused_rows}")
     th.set_num_threads(args.threads)
