@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
-import json
 import os
 from pathlib import Path
 
@@ -23,8 +22,9 @@ import torch as th
 
 import gcg_envs
 from benchmarks.options import require_positive
-from benchmarks.planner_latency import best_ms, machine, print_header
+from benchmarks.planner_latency import best_ms, print_header
 from gcg_agent import GCG
+from gcg_bench.results import atomic_write_json, machine
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -85,7 +85,7 @@ def main(argv: list[str] | None = None) -> dict:
         f"{single_ms:.1f} | {ensemble_ms:.1f} | {ratio:.2f} | {ratio / args.members:.2f} |"
     )
     if args.json:
-        args.json.write_text(json.dumps(result, indent=2))
+        atomic_write_json(args.json, result, indent=2)
     return result
 
 

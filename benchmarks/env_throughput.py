@@ -15,9 +15,7 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
-import json
 import os
-import platform
 import resource
 import statistics
 import sys
@@ -30,6 +28,7 @@ import gymnasium as gym
 
 import gcg_envs
 from benchmarks.options import require_positive
+from gcg_bench.results import atomic_write_json, machine
 
 PEERS = ("highway-fast-v0", "CarRacing-v3")
 REFERENCE = "GCGHallway-v0"
@@ -170,17 +169,6 @@ def ray_rates(seconds: float = 1.0) -> tuple[float, float]:
     return rates[0], rates[1]
 
 
-def machine() -> str:
-    """One line about this machine, for the docs."""
-    cpu = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as f:
-            cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
-    except (OSError, StopIteration):
-        pass
-    return f"{cpu}, {os.cpu_count()} cores, Python {platform.python_version()}"
-
-
 def table(results: list[Result]) -> str:
     """Markdown table with the ratio of GCGHallway-v0 to each row."""
     reference = next((r.steps_per_s for r in results if r.env_id == REFERENCE), None)
@@ -229,7 +217,7 @@ def main(argv: list[str] | None = None) -> list[Result]:
             "results": [asdict(r) for r in results],
             "rays_per_s": {"batched": batched, "pymunk_per_ray": per_ray},
         }
-        args.json.write_text(json.dumps(payload, indent=2))
+        atomic_write_json(args.json, payload, indent=2)
     return results
 
 

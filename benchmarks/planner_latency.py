@@ -20,9 +20,7 @@ from __future__ import annotations
 
 import argparse
 import datetime as dt
-import json
 import os
-import platform
 import statistics
 import time
 from pathlib import Path
@@ -35,6 +33,7 @@ import gcg_envs
 from benchmarks.options import add_rnn_units_option, require_positive
 from gcg_agent import GCG
 from gcg_agent.policies import PLANNING_DTYPES, GCGModel
+from gcg_bench.results import atomic_write_json, machine
 
 
 def _linears(module: nn.Module) -> list[nn.Linear]:
@@ -85,11 +84,6 @@ def matmul_peak(size: int = 1024, repeats: int = 10, dtype: th.dtype = th.float3
     a, b = th.randn(size, size, dtype=dtype), th.randn(size, size, dtype=dtype)
     best = min(best_ms(lambda: a @ b, repeats)[1])
     return 2.0 * size**3 / (best / 1e3)
-
-
-def machine() -> str:
-    """This machine in words: processor and core count."""
-    return f"{platform.processor() or platform.machine()}, {os.cpu_count()} cores"
 
 
 def print_header(benchmark: str, threads: int, argv: list[str] | None) -> None:
@@ -191,7 +185,7 @@ def main(argv: list[str] | None = None) -> dict:
     if peak_bf16 is not None:
         print(f"# float32 matmul peak {peak_fp32 / 1e9:.1f} GFLOP/s: {achieved / peak_fp32:.0%}")
     if args.json:
-        args.json.write_text(json.dumps(result, indent=2))
+        atomic_write_json(args.json, result, indent=2)
     return result
 
 

@@ -68,7 +68,7 @@ def test_relative_links_in_the_docs_point_to_files():
 
 
 def test_gcg_bench_guide_names_every_algorithm_and_env():
-    from benchmarks.registry import ALGOS, ENVS
+    from gcg_bench.registry import ALGOS, ENVS
 
     guide = (ROOT / "docs" / "gcg-bench.md").read_text()
     for name in [*ALGOS, *ENVS]:

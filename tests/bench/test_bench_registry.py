@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 import yaml
 
-from benchmarks import hyperparams as hp
-from benchmarks.registry import ALGOS, ENVS, DistanceInfo, check_supported, make_env
+from gcg_bench import hyperparams as hp
+from gcg_bench.registry import ALGOS, ENVS, DistanceInfo, check_supported, make_env
 
 
 @pytest.mark.parametrize("algo", sorted(ALGOS))

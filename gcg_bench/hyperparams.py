@@ -1,6 +1,6 @@
 """Hyperparameters of gcg-bench: one YAML file per algorithm with per-env sections.
 
-Like rl-baselines3-zoo, ``benchmarks/hyperparams/<algo>.yml`` holds a ``default`` section and
+Like rl-baselines3-zoo, ``gcg_bench/hyperparams/<algo>.yml`` holds a ``default`` section and
 one section per env that overrides it. ``--set key=value`` (every selected algorithm) or
 ``--set algo.key=value`` (one algorithm) overrides both; values are parsed as YAML
 (``--set gcg.num_samples=128``, ``--set ppo.clip_range=0.2``).
@@ -18,7 +18,7 @@ from typing import Any
 
 import yaml
 
-from benchmarks.registry import ALGOS
+from gcg_bench.registry import ALGOS
 
 __all__ = ["HYPERPARAMS_DIR", "RUNNER_KEYS", "load_hyperparams", "parse_overrides"]
 

@@ -23,11 +23,11 @@ from typing import Any
 
 import yaml
 
-from benchmarks.backends import BACKENDS
-from benchmarks.hyperparams import HYPERPARAMS_DIR, load_hyperparams, parse_overrides
-from benchmarks.registry import ALGOS, ENVS, check_supported
-from benchmarks.results import check_each, load_results
-from benchmarks.runner import RunTask, task_status
+from gcg_bench.backends import BACKENDS
+from gcg_bench.hyperparams import HYPERPARAMS_DIR, load_hyperparams, parse_overrides
+from gcg_bench.registry import ALGOS, ENVS, check_supported
+from gcg_bench.results import check_each, load_results
+from gcg_bench.runner import RunTask, task_status
 
 __all__ = ["main"]
 
@@ -170,7 +170,7 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _report(args: argparse.Namespace) -> int:
-    from benchmarks.report import write_report
+    from gcg_bench.report import write_report
 
     path = write_report(args.out, load_results(args.out), reference_algo=args.reference)
     print(path)
@@ -178,7 +178,7 @@ def _report(args: argparse.Namespace) -> int:
 
 
 def _list(_: argparse.Namespace) -> int:
-    print("algorithms (hyperparameters: benchmarks/hyperparams/<algo>.yml):")
+    print("algorithms (hyperparameters: gcg_bench/hyperparams/<algo>.yml):")
     for name, spec in ALGOS.items():
         data = yaml.safe_load((HYPERPARAMS_DIR / f"{name}.yml").read_text())
         print(f"  {name:13s} {spec.description}")
@@ -201,7 +201,7 @@ def _list(_: argparse.Namespace) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``gcg-bench`` console script and ``python -m benchmarks``."""
+    """Entry point of the ``gcg-bench`` console script and ``python -m gcg_bench``."""
     parser = _parser()
     args = parser.parse_args(argv)
     handler = {"run": _run, "report": _report, "list": _list}[args.command]

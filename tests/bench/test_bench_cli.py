@@ -12,8 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from benchmarks.cli import main
-from benchmarks.results import CorruptResultError, load_results, result_path
+from gcg_bench.cli import main
+from gcg_bench.results import CorruptResultError, load_results, result_path
 
 # A few hundred steps: GCG plans with 8 samples, everything learns after 50 steps.
 TINY = [
@@ -99,7 +99,7 @@ def test_uncertainty_algos_run_on_the_speed_env(tmp_path):
 
 def test_resume_after_the_run_is_killed(tmp_path):
     args = ["--algos", "gcg", "--seeds", "1", "--steps", "400", "--eval-every", "100"]
-    cmd = [sys.executable, "-m", "benchmarks", "run", "--out", str(tmp_path), "--workers", "1"]
+    cmd = [sys.executable, "-m", "gcg_bench", "run", "--out", str(tmp_path), "--workers", "1"]
     cmd += ["--envs", "GCGHallwayDiscrete-v0", *TINY, *args]
     state = tmp_path / "GCGHallwayDiscrete-v0" / "gcg" / "seed_0.ckpt" / "state.json"
     proc = subprocess.Popen(

@@ -1,6 +1,6 @@
-"""``python -m benchmarks`` is the ``gcg-bench`` command."""
+"""``python -m gcg_bench`` is the ``gcg-bench`` command."""
 
-from benchmarks.cli import main
+from gcg_bench.cli import main
 
 if __name__ == "__main__":  # not when a spawned worker imports this module as __mp_main__
     raise SystemExit(main())

@@ -4,22 +4,22 @@
 ``training_collisions.png``, ``collision_speeds.png`` and ``training_speed.png`` next to it.
 Scores are each run's eval distance before collision at the last eval point its seeds share;
 aggregates follow rliable (IQM, stratified percentile bootstrap, probability of improvement),
-see :mod:`benchmarks.stats`.
+see :mod:`gcg_bench.stats`.
 """
 
 from __future__ import annotations
 
 import json
-import os
 from collections import defaultdict
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import IO, Any
+from typing import Any
 
 import numpy as np
 
-from benchmarks.stats import (
+from gcg_bench.results import atomic_write
+from gcg_bench.stats import (
     bootstrap_ci,
     iqm,
     probability_of_improvement,
@@ -130,7 +130,7 @@ def write_report(root: Path, results: list[dict[str, Any]], reference_algo: str 
         *_notes(groups),
     ]
     path = root / "report.md"
-    _atomic_write(path, lambda f: f.write("\n".join(lines).encode()))
+    atomic_write(path, lambda f: f.write("\n".join(lines).encode()))
     return path
 
 
@@ -456,16 +456,5 @@ def _plot_training_speed(
 # --- files ------------------------------------------------------------------------------------
 
 
-def _atomic_write(path: Path, write: Callable[[IO[bytes]], object]) -> None:
-    """Write ``path`` via a temporary file next to it and ``os.replace``."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    try:
-        with open(tmp, "wb") as f:
-            write(f)
-        os.replace(tmp, path)
-    finally:
-        tmp.unlink(missing_ok=True)
-
-
 def _save_figure(path: Path, fig: Any) -> None:
-    _atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=110))
+    atomic_write(path, lambda f: fig.savefig(f, format="png", dpi=110))

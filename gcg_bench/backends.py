@@ -1,6 +1,6 @@
 """Where gcg-bench runs execute: a local process pool or Ray tasks.
 
-Both backends run :func:`benchmarks.runner.run_task` in a fresh worker process with the same
+Both backends run :func:`gcg_bench.runner.run_task` in a fresh worker process with the same
 torch thread count, so a seed gives the same result whichever ran it. Workers report progress
 through a queue (``put((name, steps, total))``); the caller drains it with ``on_progress``.
 
@@ -19,7 +19,7 @@ from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from typing import Any
 
-from benchmarks.runner import RunTask, run_task
+from gcg_bench.runner import RunTask, run_task
 
 __all__ = ["BACKENDS", "run_local", "run_ray"]
 
@@ -55,7 +55,7 @@ def _worker_context() -> mp.context.BaseContext:
     if "forkserver" not in mp.get_all_start_methods():
         return mp.get_context("spawn")
     context = mp.get_context("forkserver")
-    context.set_forkserver_preload(["benchmarks.runner", "gcg_agent", "torch._dynamo"])
+    context.set_forkserver_preload(["gcg_bench.runner", "gcg_agent", "torch._dynamo"])
     return context
 
 

@@ -7,25 +7,31 @@ Layout under the output folder::
 
 A file that does not parse, misses a field, or disagrees with its own path is reported with
 :class:`CorruptResultError`, never used.
+
+:func:`atomic_write`, :func:`atomic_write_json` and :func:`machine` are also what the measurement
+scripts in the checkout's ``benchmarks/`` use to write their JSON and describe the machine.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import platform
 import shutil
 from collections.abc import Callable, Iterable
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import IO, Any, TypeVar
 
 __all__ = [
     "SCHEMA",
     "CorruptResultError",
+    "atomic_write",
     "atomic_write_json",
     "check_each",
     "checkpoint_dir",
     "load_result",
     "load_results",
+    "machine",
     "replace_dir",
     "result_path",
 ]
@@ -64,15 +70,36 @@ def checkpoint_dir(out: Path, env_id: str, algo: str, seed: int) -> Path:
     return result_path(out, env_id, algo, seed).with_suffix(".ckpt")
 
 
-def atomic_write_json(path: Path, data: dict[str, Any]) -> None:
-    """Write ``data`` to ``path`` so that readers see the old file or the whole new one."""
+def atomic_write(path: Path, write: Callable[[IO[bytes]], object]) -> None:
+    """Write ``path`` with ``write(file)`` so that readers see the old file or the whole new one:
+    into a temporary file next to it, flushed to disk, then ``os.replace``. Creates the folder."""
+    path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    with open(tmp, "w") as f:
-        json.dump(data, f, indent=1)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    try:
+        with open(tmp, "wb") as f:
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    finally:
+        tmp.unlink(missing_ok=True)
+
+
+def atomic_write_json(path: Path, data: Any, indent: int = 1) -> None:
+    """:func:`atomic_write` of ``data`` as JSON."""
+    atomic_write(path, lambda f: f.write(json.dumps(data, indent=indent).encode()))
+
+
+def machine() -> str:
+    """This machine in one line, for result files and the docs: processor, cores, OS, Python."""
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as f:
+            cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
+    except (OSError, StopIteration):
+        pass
+    return f"{cpu}, {os.cpu_count()} cores, {platform.system()}, Python {platform.python_version()}"
 
 
 def replace_dir(tmp: Path, final: Path) -> None:

@@ -1,4 +1,4 @@
-"""benchmarks.stats (IQM, stratified bootstrap, probability of improvement) and the report."""
+"""gcg_bench.stats (IQM, stratified bootstrap, probability of improvement) and the report."""
 
 from __future__ import annotations
 
@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 from scipy import stats as sps
 
-from benchmarks.report import group_results, write_report
-from benchmarks.stats import (
+from gcg_bench.report import group_results, write_report
+from gcg_bench.stats import (
     bootstrap_ci,
     iqm,
     probability_of_improvement,

@@ -1,7 +1,7 @@
 """What gcg-bench can run: the algorithms, the envs, and which algorithm runs on which env.
 
 An algorithm is a class plus fixed settings (a GCG preset, DQN's ``n_steps``); its tunable
-hyperparameters live in ``benchmarks/hyperparams/<algo>.yml``. An env is a Gymnasium id plus
+hyperparameters live in ``gcg_bench/hyperparams/<algo>.yml``. An env is a Gymnasium id plus
 the ``gym.make`` keyword arguments, the info key of its collision label and the info key of the
 speed at a collision. Every env's info reports ``distance`` (metres driven this episode): our
 hallways do so themselves, highway-env through :class:`DistanceInfo`.

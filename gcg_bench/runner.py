@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import datetime as dt
 import json
-import os
 import platform
 import shutil
 import time
@@ -24,14 +23,15 @@ from typing import Any
 
 import numpy as np
 
-from benchmarks.hyperparams import RUNNER_KEYS
-from benchmarks.registry import ALGOS, ENVS, make_env
-from benchmarks.results import (
+from gcg_bench.hyperparams import RUNNER_KEYS
+from gcg_bench.registry import ALGOS, ENVS, make_env
+from gcg_bench.results import (
     SCHEMA,
     CorruptResultError,
     atomic_write_json,
     checkpoint_dir,
     load_result,
+    machine,
     replace_dir,
     result_path,
 )
@@ -160,16 +160,6 @@ def _versions(env_id: str) -> dict[str, str]:
         except metadata.PackageNotFoundError:
             versions[name] = "not installed"
     return versions
-
-
-def _machine() -> str:
-    cpu = platform.processor() or platform.machine()
-    try:
-        with open("/proc/cpuinfo") as f:
-            cpu = next(line.split(":", 1)[1].strip() for line in f if "model name" in line)
-    except (OSError, StopIteration):
-        pass
-    return f"{cpu}, {os.cpu_count()} cores, {platform.system()}"
 
 
 class _Recorder:
@@ -331,7 +321,7 @@ def run_task(task: RunTask, progress: Any = None) -> dict[str, Any]:
         "hyperparams": task.hyperparams,
         "settings": task.settings,
         "versions": _versions(task.env),
-        "machine": _machine(),
+        "machine": machine(),
         "date": dt.date.today().isoformat(),
         "command": task.command,
         "resumed": ckpt is not None,
