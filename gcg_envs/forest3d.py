@@ -5,14 +5,12 @@ from __future__ import annotations
 import math
 from typing import Any, ClassVar
 
-import numpy as np
-
-from gcg_envs.config import default_config, merge_config
+from gcg_envs.config import Param, integer_in, merge_config, real_in, require_at_most
 from gcg_envs.hallway3d import Hallway3DBase
-from gcg_envs.layout import Layout
+from gcg_envs.layout import Layout, generate_forest
 from gcg_envs.world3d import Scene
 
-__all__ = ["Forest3DEnv", "generate_forest"]
+__all__ = ["FOREST_SCHEMA", "Forest3DEnv", "generate_forest"]
 
 ALTITUDE = 1.5  # [m] of the quadrotor's centre
 BODY_HEIGHT = 0.2  # [m] of its collision box (frame and propellers)
@@ -22,58 +20,21 @@ FENCE_HEIGHT = 3.0  # [m]
 SKY_GRAY, GROUND_GRAY = 170, 70
 
 
-def generate_forest(
-    rng: np.random.Generator,
-    *,
-    trees: int = 40,
-    min_diameter: float = 0.3,
-    max_diameter: float = 0.8,
-    half_size: float = 20.0,
-    spawn_clearance: float = 4.0,
-    max_batches: int = 4,
-) -> Layout:
-    """A fenced square forest of non-overlapping trunks, all drawn from ``rng``.
-
-    :param rng: the random generator (the env's ``np_random``); the only source of randomness.
-    :param trees: number of trunks (circles of the layout).
-    :param min_diameter: thinnest trunk [m]; ``max_diameter`` the thickest [m].
-    :param half_size: the fence is the square |x|, |y| = half_size [m].
-    :param spawn_clearance: no trunk, and no fence, within this distance of the spawn point [m];
-        the spawn heading is uniform.
-    :param max_batches: batches of candidate positions tried before giving up.
-    :raises RuntimeError: when the trunks cannot be placed (only with extreme settings).
-    """
-    u = rng.random(3)
-    reach = max(half_size - spawn_clearance, 0.0)
-    spawn = np.array([(2 * u[0] - 1) * reach, (2 * u[1] - 1) * reach, (2 * u[2] - 1) * math.pi])
-    radii = (min_diameter + (max_diameter - min_diameter) * rng.random(trees)) / 2
-    corners = half_size * np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]])
-    walls = np.concatenate([corners, np.roll(corners, -1, axis=0)], axis=1)
-    for batch in range(max_batches):
-        candidates = (2 * rng.random(((16 << batch) * trees + 64, 2)) - 1) * half_size
-        centres = np.empty((trees, 2))
-        k = 0
-        for i, r in enumerate(radii.tolist()):
-            while k < len(candidates):
-                x, y = candidates[k]
-                k += 1
-                placed = centres[:i]
-                if (
-                    max(abs(x), abs(y)) <= half_size - r
-                    and math.hypot(x - spawn[0], y - spawn[1]) >= spawn_clearance + r
-                    and np.all(np.hypot(*(placed - (x, y)).T) >= radii[:i] + r)
-                ):
-                    centres[i] = x, y
-                    break
-            else:
-                break  # out of candidates: next batch
-        else:
-            circles = np.concatenate([centres, radii[:, None]], axis=1)
-            return Layout(walls=walls, circles=circles, boxes=np.zeros((0, 5)), spawn=spawn)
-    raise RuntimeError(
-        f"could not place {trees} trees of {min_diameter}-{max_diameter} m in a "
-        f"{2 * half_size} m square; use fewer or thinner trees"
-    )
+#: GCGForest3D-v0's own config keys, ``config["forest"]`` (the base schema does not know them).
+FOREST_SCHEMA: dict[str, Param] = {
+    "trees": Param(40, "trees", "tree trunks placed at every reset", integer_in(0, 300)),
+    "min_diameter": Param(0.3, "m", "thinnest trunk diameter", real_in(0.05, 3.0)),
+    "max_diameter": Param(
+        0.8, "m", "thickest trunk diameter (>= `min_diameter`)", real_in(0.05, 3.0)
+    ),
+    "half_size": Param(
+        20.0,
+        "m",
+        "half side of the fenced square forest, centred on the origin",
+        real_in(5.0, 100.0),
+    ),
+    "max_yaw_rate": Param(60.0, "deg/s", "yaw rate at steering action +-1", real_in(1.0, 360.0)),
+}
 
 
 class Forest3DEnv(Hallway3DBase):
@@ -145,16 +106,9 @@ class Forest3DEnv(Hallway3DBase):
 
     outside_eye: ClassVar[tuple[float, float, float]] = (-6.0, 0.0, 4.0)
 
-    def __init__(
-        self, config: dict[str, Any] | None = None, render_mode: str | None = None
-    ) -> None:
-        super().__init__(config, render_mode)
-        if self.config["clutter"]["count"] != 0:
-            raise ValueError(
-                f"config['clutter']['count'] = {self.config['clutter']['count']!r} is not "
-                "allowed: GCGForest3D-v0 has no hallway clutter, must be 0 (set "
-                "config['forest']['trees'] instead)"
-            )
+    @classmethod
+    def config_schema(cls) -> dict[str, Any]:
+        return {**super().config_schema(), "forest": FOREST_SCHEMA}
 
     @classmethod
     def default_config(cls) -> dict[str, Any]:
@@ -163,7 +117,17 @@ class Forest3DEnv(Hallway3DBase):
             "car": {"length": 0.8, "width": 0.8, "wheelbase": 0.8, "camera_offset": 0.3},
             "action": {"speed_range": [0.5, 3.0]},
         }
-        return merge_config(default_config(), overrides)
+        return merge_config(super().default_config(), overrides, cls.config_schema())
+
+    def _validate_config(self, config: dict[str, Any]) -> None:
+        super()._validate_config(config)
+        require_at_most(config, "forest", "min_diameter", "max_diameter")
+        if config["clutter"]["count"] != 0:
+            raise ValueError(
+                f"config['clutter']['count'] = {config['clutter']['count']!r} is not "
+                "allowed: GCGForest3D-v0 has no hallway clutter, must be 0 (set "
+                "config['forest']['trees'] instead)"
+            )
 
     @property
     def map_half(self) -> float:

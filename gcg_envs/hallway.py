@@ -1,9 +1,10 @@
 """Backend-independent base of the hallway envs: spaces, reward, termination, info, back-up.
 
-A backend (2D pymunk in :mod:`gcg_envs.hallway2d`, later 3D pybullet) subclasses
-:class:`HallwayBase` and implements four hooks: build the world from a layout, drive the car,
-report its pose and supply the current observation frame. Everything an agent sees besides the
-frame -- reward, episode end, info keys, the lifelong back-up -- is decided here, once.
+A backend (2D pymunk in :mod:`gcg_envs.hallway2d`, 3D pybullet in :mod:`gcg_envs.hallway3d`)
+subclasses :class:`HallwayBase`, creates its :class:`~gcg_envs.kinematics.KinematicWorld` as
+``self._world`` and implements two hooks: build the world from a layout and supply the current
+observation frame. Everything an agent sees besides the frame -- how an action moves the car (the
+kinematic bicycle), reward, episode end, info keys, the lifelong back-up -- is decided here, once.
 """
 
 from __future__ import annotations
@@ -11,15 +12,15 @@ from __future__ import annotations
 import math
 from abc import abstractmethod
 from collections.abc import Mapping
-from typing import Any, ClassVar
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
 from gymnasium.error import ResetNeeded
 
 from gcg_envs.action import ActionType, action_factory
-from gcg_envs.config import build_config, default_config
-from gcg_envs.drive import DriveResult
+from gcg_envs.config import SCHEMA, defaults, merge_config, validate_config
+from gcg_envs.kinematics import DriveResult, KinematicWorld, bicycle_yaw_rate
 from gcg_envs.layout import Layout, generate_layout
 from gcg_envs.observation import ObservationType, observation_factory
 
@@ -36,7 +37,10 @@ class HallwayBase(gym.Env[np.ndarray, Any]):
     :param render_mode: ``None``, ``"rgb_array"`` (top-down picture) or ``"human"`` (window).
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["human", "rgb_array"], "render_fps": 4}
+    # Not a ClassVar: gymnasium.Env declares ``metadata`` an instance attribute (mypy would reject
+    # the override).
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 4}  # noqa: RUF012
+    _world: KinematicWorld  # created by the backend's __init__
 
     def __init__(
         self, config: Mapping[str, Any] | None = None, render_mode: str | None = None
@@ -48,7 +52,8 @@ class HallwayBase(gym.Env[np.ndarray, Any]):
                 f"of {self.metadata['render_modes']}"
             )
         self.render_mode = render_mode
-        self.config = build_config(config, self.default_config())
+        self.config = merge_config(self.default_config(), config, self.config_schema())
+        self._validate_config(self.config)
         self.action_type: ActionType = action_factory(self.config)
         self.observation_type: ObservationType = observation_factory(self.config)
         self.action_space = self.action_type.space()
@@ -57,25 +62,46 @@ class HallwayBase(gym.Env[np.ndarray, Any]):
         self._renderer: Any = None
         self._needs_reset = True
 
+    # ---- configuration (highway-env's default_config) ------------------------------------
+    @classmethod
+    def config_schema(cls) -> dict[str, Any]:
+        """Every config key of this env id with its default, unit and check: :data:`SCHEMA`. An
+        env with keys of its own returns ``{**super().config_schema(), "its_keys": {...}}``."""
+        return SCHEMA
+
     @classmethod
     def default_config(cls) -> dict[str, Any]:
-        """The defaults of this env id; a variant overrides a few keys."""
-        return default_config()
+        """The defaults of this env id: those of :meth:`config_schema`. A variant overrides a few
+        keys: ``merge_config(super().default_config(), {...})``."""
+        return defaults(cls.config_schema())
+
+    def _validate_config(self, config: dict[str, Any]) -> None:
+        """Check the merged config; a subclass adds the rules of its own keys.
+
+        :raises ValueError: naming the key, the bad value and what is allowed.
+        """
+        validate_config(config, self.config_schema())
+
+    # ---- the car's motion ------------------------------------------------------------------
+    def _yaw_rate(self, speed: float, steering: float) -> float:
+        """Turn rate [rad/s] for a speed [m/s] and the action type's steering angle [rad]: the
+        kinematic bicycle of ``config["car"]["wheelbase"]``."""
+        return bicycle_yaw_rate(speed, steering, self.config["car"]["wheelbase"])
+
+    def _drive(
+        self, speed: float, steering: float, duration: float, stop_on_contact: bool
+    ) -> DriveResult:
+        """Drive the car with constant controls, then stop it (:meth:`KinematicWorld.drive`)."""
+        return self._world.drive(speed, self._yaw_rate(speed, steering), duration, stop_on_contact)
+
+    def _car_pose(self) -> tuple[float, float, float]:
+        """Car centre x, y [m] and heading [rad]."""
+        return self._world.pose
 
     # ---- backend hooks -------------------------------------------------------------------
     @abstractmethod
     def _build_world(self, layout: Layout) -> None:
         """Create the physics world for ``layout`` with the car at ``layout.spawn``."""
-
-    @abstractmethod
-    def _drive(
-        self, speed: float, steering: float, duration: float, stop_on_contact: bool
-    ) -> DriveResult:
-        """Advance the physics with constant controls and stop the car (see ``CarWorld.drive``)."""
-
-    @abstractmethod
-    def _car_pose(self) -> tuple[float, float, float]:
-        """Car centre x, y [m] and heading [rad]."""
 
     @abstractmethod
     def _frame(self) -> np.ndarray:

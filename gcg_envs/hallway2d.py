@@ -7,8 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from gcg_envs.config import default_config, merge_config
-from gcg_envs.drive import DriveResult
+from gcg_envs.config import merge_config
 from gcg_envs.hallway import HallwayBase
 from gcg_envs.layout import Layout
 from gcg_envs.physics2d import CarWorld
@@ -86,8 +85,8 @@ class HallwayEnv(HallwayBase):
         obs, car = self.config["observation"], self.config["car"]
         self._angles = ray_angles(obs["width"], obs["fov"])  # [rad] relative to the heading
         self._camera = CameraRenderer(obs["height"], self._angles, obs["fov"], obs["max_range"])
-        self._world = CarWorld(
-            car["length"], car["width"], car["wheelbase"], self.config["max_substep_distance"]
+        self._world: CarWorld = CarWorld(
+            car["length"], car["width"], self.config["max_substep_distance"]
         )
         self._caster: RayCaster | None = None
         self._scan: tuple[tuple[float, float], float, np.ndarray] | None = None
@@ -98,14 +97,6 @@ class HallwayEnv(HallwayBase):
             self._caster = RayCaster(layout, self._angles, self.config["observation"]["max_range"])
         else:
             self._caster.set_layout(layout)
-
-    def _drive(
-        self, speed: float, steering: float, duration: float, stop_on_contact: bool
-    ) -> DriveResult:
-        return self._world.drive(speed, steering, duration, stop_on_contact)
-
-    def _car_pose(self) -> tuple[float, float, float]:
-        return self._world.pose
 
     def camera_pose(self) -> tuple[tuple[float, float], float]:
         """Camera position (x, y) [m] and heading [rad] in the world frame."""
@@ -135,7 +126,7 @@ class HallwayDiscreteEnv(HallwayEnv):
 
     @classmethod
     def default_config(cls) -> dict[str, Any]:
-        return merge_config(default_config(), {"action": {"type": "discrete"}})
+        return merge_config(super().default_config(), {"action": {"type": "discrete"}})
 
 
 class HallwayEmptyEnv(HallwayEnv):
@@ -143,4 +134,4 @@ class HallwayEmptyEnv(HallwayEnv):
 
     @classmethod
     def default_config(cls) -> dict[str, Any]:
-        return merge_config(default_config(), {"clutter": {"count": 0}})
+        return merge_config(super().default_config(), {"clutter": {"count": 0}})

@@ -2,13 +2,11 @@
 
 from __future__ import annotations
 
-import math
 from abc import abstractmethod
 from typing import Any, ClassVar
 
 import numpy as np
 
-from gcg_envs.drive import DriveResult
 from gcg_envs.hallway import HallwayBase
 from gcg_envs.layout import OUTER_HALF, Layout
 from gcg_envs.world3d import BulletWorld, Camera, Scene
@@ -27,11 +25,11 @@ class Hallway3DBase(HallwayBase):
     """What the 3D envs add to :class:`~gcg_envs.hallway.HallwayBase`: a :class:`BulletWorld`,
     the camera / ``rayTestBatch`` frames and an outside view as the ``rgb_array`` render.
 
-    A subclass supplies :meth:`_scene` and turns the steering of the action into a yaw rate in
-    :meth:`_yaw_rate`.
+    A subclass supplies :meth:`_scene`; a vehicle that is no kinematic bicycle overrides
+    :meth:`~gcg_envs.hallway.HallwayBase._yaw_rate`.
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 4}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 4}  # noqa: RUF012 - as HallwayBase
     #: Where the ``rgb_array`` view looks from, in the agent's frame (back, left, up) [m].
     outside_eye: ClassVar[tuple[float, float, float]] = (-7.0, 0.0, 5.0)
     outside_size: ClassVar[tuple[int, int]] = (640, 360)  # [px] width, height
@@ -42,27 +40,17 @@ class Hallway3DBase(HallwayBase):
         super().__init__(config, render_mode)
         obs = self.config["observation"]
         camera = Camera(obs["width"], obs["height"], obs["fov"], obs["max_range"])
-        self._world = BulletWorld(self._scene(), camera, self.config["max_substep_distance"])
+        self._world: BulletWorld = BulletWorld(
+            self._scene(), camera, self.config["max_substep_distance"]
+        )
 
     @abstractmethod
     def _scene(self) -> Scene:
         """Geometry and looks of the world."""
 
-    @abstractmethod
-    def _yaw_rate(self, speed: float, steering: float) -> float:
-        """Turn rate [rad/s] for a speed [m/s] and steering angle of the action type [rad]."""
-
     # ---- backend hooks -------------------------------------------------------------------
     def _build_world(self, layout: Layout) -> None:
         self._world.build(layout)
-
-    def _drive(
-        self, speed: float, steering: float, duration: float, stop_on_contact: bool
-    ) -> DriveResult:
-        return self._world.drive(speed, self._yaw_rate(speed, steering), duration, stop_on_contact)
-
-    def _car_pose(self) -> tuple[float, float, float]:
-        return self._world.pose
 
     def _frame(self) -> np.ndarray:
         if self.observation_type.kind == "depth":
@@ -163,6 +151,3 @@ class Hallway3DEnv(Hallway3DBase):
             upper_gray=CEILING_GRAY,
             lower_gray=FLOOR_GRAY,
         )
-
-    def _yaw_rate(self, speed: float, steering: float) -> float:
-        return speed * math.tan(steering) / self.config["car"]["wheelbase"]

@@ -1,9 +1,10 @@
-"""Backend-free description of the hallway world: corridor walls, clutter and spawn pose.
+"""Backend-free description of the worlds: corridor walls, clutter, forest and spawn pose.
 
-The map is the GCG paper's square loop corridor: 5 m wide with a 40 m centreline side, so the
+The hallway is the GCG paper's square loop corridor: 5 m wide with a 40 m centreline side, so the
 outer walls' inner faces lie at +-22.5 m and the inner block spans +-17.5 m. A :class:`Layout` is
 plain numpy data built from a ``numpy.random.Generator`` (the env's ``np_random``), consumed by the
-2D pymunk backend and, later, the 3D pybullet backend, so that one seed gives one hallway in both.
+2D pymunk backend and the 3D pybullet backend, so that one seed gives one hallway in both.
+:func:`generate_forest` builds GCGForest3D-v0's fenced forest as a :class:`Layout` too.
 
 The clutter generator guarantees a free passage: a disc of diameter ``min_gap`` (car width plus a
 margin) can drive round the whole loop. Obstacles are inflated by ``min_gap / 2``; the loop is
@@ -15,6 +16,7 @@ each obstacle's bounding circle, which is conservative: true gaps are at least a
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -29,6 +31,7 @@ __all__ = [
     "Layout",
     "box_corners",
     "centreline_pose",
+    "generate_forest",
     "generate_layout",
 ]
 
@@ -201,6 +204,14 @@ def _place(
     return centres
 
 
+def _candidate_batches(rng: np.random.Generator, n: int, max_batches: int) -> Iterator[np.ndarray]:
+    """Batches of candidate positions for ``n`` objects, uniform in [0, 1)^2, shape
+    (16 * 2^b * n + 64, 2) in batch b: a crowded layout that runs out of candidates gets twice as
+    many in the next batch. Each batch is drawn from ``rng`` only when the caller asks for it."""
+    for batch in range(max_batches):
+        yield rng.random(((16 << batch) * n + 64, 2))
+
+
 @numba.njit(cache=True, nogil=True)
 def _obstacles(
     u: np.ndarray,
@@ -272,8 +283,7 @@ def generate_layout(
 
     is_box = rng.permutation(count) < int(count * box_fraction + 0.5)
     boxes = circles = np.zeros((0, 5))
-    for batch in range(max_batches):
-        unit = rng.random(((16 << batch) * count + 64, 2))
+    for unit in _candidate_batches(rng, count, max_batches):
         boxes, circles, placed = _obstacles(
             u[2:],
             is_box,
@@ -292,3 +302,56 @@ def generate_layout(
             f"{min_gap} m; use fewer or smaller obstacles"
         )
     return Layout(walls=WALLS, circles=circles, boxes=boxes, spawn=spawn)
+
+
+def generate_forest(
+    rng: np.random.Generator,
+    *,
+    trees: int = 40,
+    min_diameter: float = 0.3,
+    max_diameter: float = 0.8,
+    half_size: float = 20.0,
+    spawn_clearance: float = 4.0,
+    max_batches: int = 4,
+) -> Layout:
+    """A fenced square forest of non-overlapping trunks, all drawn from ``rng``.
+
+    :param rng: the random generator (the env's ``np_random``); the only source of randomness.
+    :param trees: number of trunks (circles of the layout).
+    :param min_diameter: thinnest trunk [m]; ``max_diameter`` the thickest [m].
+    :param half_size: the fence is the square |x|, |y| = half_size [m].
+    :param spawn_clearance: no trunk, and no fence, within this distance of the spawn point [m];
+        the spawn heading is uniform.
+    :param max_batches: batches of candidate positions tried before giving up.
+    :raises RuntimeError: when the trunks cannot be placed (only with extreme settings).
+    """
+    u = rng.random(3)
+    reach = max(half_size - spawn_clearance, 0.0)
+    spawn = np.array([(2 * u[0] - 1) * reach, (2 * u[1] - 1) * reach, (2 * u[2] - 1) * math.pi])
+    radii = (min_diameter + (max_diameter - min_diameter) * rng.random(trees)) / 2
+    walls = _square(float(half_size))
+    for unit in _candidate_batches(rng, trees, max_batches):
+        candidates = (2 * unit - 1) * half_size
+        centres = np.empty((trees, 2))
+        k = 0
+        for i, r in enumerate(radii.tolist()):
+            while k < len(candidates):
+                x, y = candidates[k]
+                k += 1
+                placed = centres[:i]
+                if (
+                    max(abs(x), abs(y)) <= half_size - r
+                    and math.hypot(x - spawn[0], y - spawn[1]) >= spawn_clearance + r
+                    and np.all(np.hypot(*(placed - (x, y)).T) >= radii[:i] + r)
+                ):
+                    centres[i] = x, y
+                    break
+            else:
+                break  # out of candidates: next batch
+        else:
+            circles = np.concatenate([centres, radii[:, None]], axis=1)
+            return Layout(walls=walls, circles=circles, boxes=np.zeros((0, 5)), spawn=spawn)
+    raise RuntimeError(
+        f"could not place {trees} trees of {min_diameter}-{max_diameter} m in a "
+        f"{2 * half_size} m square; use fewer or thinner trees"
+    )

@@ -1,36 +1,38 @@
 """pymunk world of the 2D hallway: the static layout and one car driven by a kinematic bicycle.
 
-The car is a dynamic pymunk box whose velocity is set at every physics sub-step from the bicycle
-model, so pymunk detects and resolves its contacts with walls and obstacles. Sub-steps are short
-enough (``max_substep_distance``, a fraction of the car's size) that nothing can tunnel through a
-wall at any allowed speed.
+The car is a dynamic pymunk box whose velocity is set at every physics sub-step by
+:class:`~gcg_envs.kinematics.KinematicWorld` (the bicycle model's yaw rate comes from the env), so
+pymunk detects and resolves its contacts with walls and obstacles. Sub-steps are short enough
+(``max_substep_distance``, a fraction of the car's size) that nothing can tunnel through a wall at
+any allowed speed.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 
 import numpy as np
 import pymunk
 
-from gcg_envs.drive import DriveResult
+from gcg_envs.kinematics import KinematicWorld
 from gcg_envs.layout import Layout
 
 __all__ = ["CAR", "OBSTACLE", "WALL", "CarWorld"]
 
 # Body property accessors, bound once: calling them directly skips pymunk's per-attribute
-# ``__setattr__`` hook, which costs more than the physics of a sub-step here.
-_get_angle = pymunk.Body.angle.fget
-_set_velocity = pymunk.Body.velocity.fset
-_set_angular_velocity = pymunk.Body.angular_velocity.fset
+# ``__setattr__`` hook, which costs more than the physics of a sub-step here. (Read from the class
+# dict: type checkers see ``Body.angle`` as an overloaded function, not the property it is.)
+_BODY = vars(pymunk.Body)
+_get_angle = _BODY["angle"].fget
+_set_velocity = _BODY["velocity"].fset
+_set_angular_velocity = _BODY["angular_velocity"].fset
 
 # pymunk collision types
 CAR, WALL, OBSTACLE = 1, 2, 3
 _CAR_CATEGORY = 0b10  # shape-filter category of the car, so ray queries can exclude it
 
 
-class CarWorld:
+class CarWorld(KinematicWorld):
     """A pymunk space holding the car and the static geometry of one layout at a time.
 
     The space and its shapes live as long as the env: :meth:`set_layout` moves pooled obstacle
@@ -39,18 +41,14 @@ class CarWorld:
 
     :param length: car length [m].
     :param width: car width [m].
-    :param wheelbase: axle distance of the kinematic bicycle [m].
     :param max_substep_distance: longest move per physics sub-step [m].
     """
 
     #: Filter that lets a query see everything but the car.
     query_filter = pymunk.ShapeFilter(mask=pymunk.ShapeFilter.ALL_MASKS() ^ _CAR_CATEGORY)
 
-    def __init__(
-        self, length: float, width: float, wheelbase: float, max_substep_distance: float
-    ) -> None:
-        self.wheelbase = wheelbase
-        self.max_substep_distance = max_substep_distance
+    def __init__(self, length: float, width: float, max_substep_distance: float) -> None:
+        super().__init__(max_substep_distance)
         self.space = space = pymunk.Space()
         space.collision_slop = 0.005  # [m] default 0.1 is far too loose at this scale
         self._car_size = (length, width)
@@ -106,13 +104,13 @@ class CarWorld:
             self.space.add(*self._walls)
         self._wall_data = layout.walls
         self._resize(self._circles, len(layout.circles), lambda: pymunk.Circle(static, 1.0))
-        for shape, (x, y, radius) in zip(self._circles, layout.circles.tolist(), strict=True):
-            shape.unsafe_set_radius(radius)
-            shape.unsafe_set_offset((x, y))
+        for circle, (x, y, radius) in zip(self._circles, layout.circles.tolist(), strict=True):
+            circle.unsafe_set_radius(radius)
+            circle.unsafe_set_offset((x, y))
         square = [(-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)]
         self._resize(self._boxes, len(layout.boxes), lambda: pymunk.Poly(static, square))
-        for shape, corners in zip(self._boxes, layout.box_corners.tolist(), strict=True):
-            shape.unsafe_set_vertices(corners)
+        for box, corners in zip(self._boxes, layout.box_corners.tolist(), strict=True):
+            box.unsafe_set_vertices(corners)
         self.space.reindex_static()
         self.space.remove(self.body, self.car_shape)
         self.body, self.car_shape = self._new_car()
@@ -136,33 +134,20 @@ class CarWorld:
         x, y = self.body.position
         self._pose = (x, y, self.body.angle)
 
-    def drive(
-        self, speed: float, steering: float, duration: float, stop_on_contact: bool = True
-    ) -> DriveResult:
-        """Drive with constant speed and steering angle, then stop the car.
+    # ---- KinematicWorld hooks ---------------------------------------------------------------
+    def _heading(self) -> float:
+        return _get_angle(self.body)
 
-        :param speed: signed speed along the heading [m/s] (negative reverses).
-        :param steering: front-wheel angle [rad], positive turns left when driving forward.
-        :param duration: simulated time [s].
-        :param stop_on_contact: end at the first sub-step with a contact.
-        """
-        n = max(1, math.ceil(abs(speed) * duration / self.max_substep_distance))
-        dt = duration / n
-        omega = speed * math.tan(steering) / self.wheelbase  # [rad/s]
-        body, step = self.body, self.space.step
-        self._contact = False
-        collided, collision_speed, time = False, 0.0, duration
-        for i in range(n):
-            angle = _get_angle(body)
-            _set_velocity(body, (speed * math.cos(angle), speed * math.sin(angle)))
-            _set_angular_velocity(body, omega)
-            step(dt)
-            if self._contact and not collided:
-                collided, collision_speed = True, abs(speed)
-                if stop_on_contact:
-                    time = (i + 1) * dt
-                    break
-        _set_velocity(body, (0.0, 0.0))
-        _set_angular_velocity(body, 0.0)
+    def _advance(self, vx: float, vy: float, yaw_rate: float, dt: float) -> None:
+        self._contact = False  # set again by _on_contact during this step
+        _set_velocity(self.body, (vx, vy))
+        _set_angular_velocity(self.body, yaw_rate)
+        self.space.step(dt)
+
+    def _in_contact(self) -> bool:
+        return self._contact
+
+    def _halt(self) -> None:
+        _set_velocity(self.body, (0.0, 0.0))
+        _set_angular_velocity(self.body, 0.0)
         self._read_pose()
-        return DriveResult(time=time, collided=collided, collision_speed=collision_speed)

@@ -3,8 +3,9 @@
 A :class:`~gcg_envs.layout.Layout` (the same data the 2D backend consumes) becomes static pybullet
 bodies: every wall segment a thick box on its solid side, so that the free faces lie exactly on
 the 2D segments, and the clutter's boxes and circles boxes and cylinders. The agent is a dynamic
-box without gravity whose velocity is set at every physics sub-step (a kinematic bicycle for the
-car, a unicycle for the quadrotor); Bullet resolves its contacts, and a contact point with
+box without gravity whose velocity is set at every physics sub-step by
+:class:`~gcg_envs.kinematics.KinematicWorld` (a kinematic bicycle for the car, a unicycle for the
+quadrotor); Bullet resolves its contacts, and a contact point with
 negative distance between the agent and anything else is a collision.
 
 Rendering is most of the cost of a step, so the camera sees minimal meshes: one mesh for all wall
@@ -27,12 +28,13 @@ import numpy as np
 
 try:
     import pybullet as pb
-except ImportError as error:  # pragma: no cover - depends on the installation
+except ImportError as error:
     raise ImportError(
-        "the 3D envs (GCGHallway3D-v0, GCGForest3D-v0) need pybullet: pip install pybullet"
+        "the 3D envs (GCGHallway3D-v0, GCGForest3D-v0) need pybullet, which the 3d extra "
+        'installs: pip install "gcg-nav[3d]"'
     ) from error
 
-from gcg_envs.drive import DriveResult
+from gcg_envs.kinematics import KinematicWorld
 from gcg_envs.layout import Layout, box_corners
 from gcg_envs.raycast import ray_angles
 
@@ -208,7 +210,7 @@ def _quaternion(yaw: float) -> tuple[float, float, float, float]:
     return (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2))
 
 
-class BulletWorld:
+class BulletWorld(KinematicWorld):
     """One pybullet ``DIRECT`` client holding one layout and the agent at a time.
 
     :param scene: geometry and looks.
@@ -217,8 +219,8 @@ class BulletWorld:
     """
 
     def __init__(self, scene: Scene, camera: Camera, max_substep_distance: float) -> None:
+        super().__init__(max_substep_distance)
         self.scene, self.camera = scene, camera
-        self.max_substep_distance = max_substep_distance
         self.client = pb.connect(pb.DIRECT)
         # Disconnect when the world is garbage-collected, also without close() (pybullet allows
         # a limited number of clients per process).
@@ -413,45 +415,30 @@ class BulletWorld:
             )
         self._pose = (x, y, heading)
 
+    # ---- KinematicWorld hooks ---------------------------------------------------------------
+    def _heading(self) -> float:
+        return self._pose[2]
+
+    def _advance(self, vx: float, vy: float, yaw_rate: float, dt: float) -> None:
+        client = self.client
+        if dt != self._time_step:
+            pb.setTimeStep(dt, physicsClientId=client)
+            self._time_step = dt
+        pb.resetBaseVelocity(
+            self.agent, (vx, vy, 0.0), (0.0, 0.0, yaw_rate), physicsClientId=client
+        )
+        pb.stepSimulation(physicsClientId=client)
+        self._read_pose()
+
     def _in_contact(self) -> bool:
         pb.performCollisionDetection(physicsClientId=self.client)
         points = pb.getContactPoints(bodyA=self.agent, physicsClientId=self.client)
         return any(point[8] < 0.0 for point in points)
 
-    def drive(
-        self, speed: float, yaw_rate: float, duration: float, stop_on_contact: bool = True
-    ) -> DriveResult:
-        """Move with constant speed and yaw rate, then stop the agent.
-
-        :param speed: signed speed along the heading [m/s] (negative reverses).
-        :param yaw_rate: turn rate [rad/s], positive counter-clockwise.
-        :param duration: simulated time [s].
-        :param stop_on_contact: end at the first sub-step with a contact.
-        """
-        n = max(1, math.ceil(abs(speed) * duration / self.max_substep_distance))
-        dt = duration / n
-        client, agent = self.client, self.agent
-        if dt != self._time_step:
-            pb.setTimeStep(dt, physicsClientId=client)
-            self._time_step = dt
-        collided, collision_speed, time = False, 0.0, duration
-        for i in range(n):
-            heading = self._pose[2]
-            pb.resetBaseVelocity(
-                agent,
-                (speed * math.cos(heading), speed * math.sin(heading), 0.0),
-                (0.0, 0.0, yaw_rate),
-                physicsClientId=client,
-            )
-            pb.stepSimulation(physicsClientId=client)
-            self._read_pose()
-            if not collided and self._in_contact():
-                collided, collision_speed = True, abs(speed)
-                if stop_on_contact:
-                    time = (i + 1) * dt
-                    break
-        pb.resetBaseVelocity(agent, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), physicsClientId=client)
-        return DriveResult(time=time, collided=collided, collision_speed=collision_speed)
+    def _halt(self) -> None:
+        pb.resetBaseVelocity(
+            self.agent, (0.0, 0.0, 0.0), (0.0, 0.0, 0.0), physicsClientId=self.client
+        )
 
     # ---- sensing --------------------------------------------------------------------------
     def camera_pose(self) -> tuple[tuple[float, float, float], float]:

@@ -79,12 +79,20 @@ def test_nested_override_keeps_the_other_keys():
         ({"max_substep_distance": 0.5, "car": {"width": 0.8}}, "config['max_substep_distance']"),
         ({"clutter": {"spawn_clearance": 0.5}}, "config['clutter']['spawn_clearance']"),
         ({"observation": 3}, "config['observation'] must be a dict"),
+        # GCGForest3D-v0's keys are its own: the base config does not know them.
+        ({"forest": {"trees": 10}}, "unknown key config['forest']; allowed keys: ['action'"),
     ],
 )
 def test_bad_config_names_key_value_and_what_is_allowed(overrides, fragment):
     with pytest.raises(ValueError) as info:
         gym.make("GCGHallway-v0", config=overrides)
     assert fragment in str(info.value)
+
+
+def test_the_base_schema_knows_no_env_specific_keys():
+    assert "forest" not in SCHEMA and "forest" not in default_config()
+    for env_id in ("GCGHallway-v0", "GCGHallwayDiscrete-v0", "GCGHallwayEmpty-v0"):
+        assert set(gym.make(env_id).unwrapped.config) == set(SCHEMA)
 
 
 def test_variants_default_config():

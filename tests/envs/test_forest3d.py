@@ -9,8 +9,10 @@ import numpy as np
 import pytest
 from gymnasium.error import ResetNeeded
 
-from gcg_envs.forest3d import generate_forest
+from gcg_envs.config import SCHEMA, defaults
+from gcg_envs.forest3d import FOREST_SCHEMA, Forest3DEnv
 from gcg_envs.hallway import INFO_KEYS
+from gcg_envs.layout import generate_forest
 from tests.envs.test_hallway3d import (  # noqa: F401
     check_envs_without_warnings,
     learn_a_little,
@@ -54,6 +56,15 @@ def test_forest_layout(seed):
     assert np.all(np.hypot(x - sx, y - sy) >= 4.0 + r) and max(abs(sx), abs(sy)) <= 11.0
     assert -math.pi <= heading < math.pi
     np.testing.assert_array_equal(np.abs(forest.walls).max(), 15.0)
+
+
+def test_the_forest_owns_its_config_keys():
+    """As a highway-env subclass extends super().default_config(): the base never knows them."""
+    schema = Forest3DEnv.config_schema()
+    assert schema["forest"] is FOREST_SCHEMA and set(schema) == {*SCHEMA, "forest"}
+    config = make({"forest": {"trees": 7}}).unwrapped.config
+    assert config["forest"] == {**defaults(FOREST_SCHEMA), "trees": 7}
+    assert config["clutter"]["count"] == 0 and config["car"]["length"] == 0.8
 
 
 def test_forest_is_drawn_from_the_seed():
@@ -135,6 +146,11 @@ def test_same_seed_same_observations_even_after_a_collision():
         ),
         ({"forest": {"max_yaw_rate": -5}}, r"config\['forest'\]\['max_yaw_rate'\] = -5"),
         ({"forest": {"pine": 1}}, r"unknown key config\['forest'\]\['pine'\]"),
+        (
+            {"forest": {"half_size": 2.0}},
+            r"config\['forest'\]\['half_size'\] = 2.0 is not allowed: must be a finite number "
+            r"in \[5.0, 100.0\]",
+        ),
     ],
 )
 def test_bad_config_raises_value_error(config, match):

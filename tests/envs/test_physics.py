@@ -1,4 +1,5 @@
-"""The pymunk car: kinematic bicycle motion, contact detection, no tunnelling at any speed."""
+"""The car's motion (gcg_envs.kinematics) and the pymunk car: kinematic bicycle, contact
+detection, no tunnelling at any speed."""
 
 from __future__ import annotations
 
@@ -9,26 +10,45 @@ import numpy as np
 import pytest
 
 import gcg_envs  # noqa: F401
+from gcg_envs.kinematics import bicycle_yaw_rate, substeps
 from gcg_envs.layout import INNER_HALF, OUTER_HALF, generate_layout
 from gcg_envs.physics2d import CarWorld
 
 
+def test_substeps_never_move_farther_than_the_limit():
+    assert substeps(2.0, 0.25, 0.25) == (2, 0.125)
+    assert substeps(-1.0, 3.0, 0.25) == (12, 0.25)  # reversing counts the same
+    assert substeps(0.0, 0.25, 0.25) == (1, 0.25)  # at least one
+    for speed in (0.3, 2.0, 7.7, 10.0):
+        n, dt = substeps(speed, 0.25, 0.1)
+        assert speed * dt <= 0.1 + 1e-12 and n * dt == pytest.approx(0.25)
+
+
 def test_car_body_size():
-    world = CarWorld(2.0, 1.2, 1.4, 0.25)
+    world = CarWorld(2.0, 1.2, 0.25)
     xs, ys = zip(*world.car_shape.get_vertices(), strict=True)
     assert max(xs) - min(xs) == pytest.approx(2.0)
     assert max(ys) - min(ys) == pytest.approx(1.2)
 
 
 def test_kinematic_bicycle_turn_rate():
-    world = CarWorld(2.0, 1.2, 1.4, 0.25)
+    world = CarWorld(2.0, 1.2, 0.25)
     world.set_layout(generate_layout(np.random.default_rng(0), count=0))
     _, _, heading0 = world.pose
     steering = math.radians(10)
-    result = world.drive(2.0, steering, 0.25, stop_on_contact=True)
+    result = world.drive(2.0, bicycle_yaw_rate(2.0, steering, 1.4), 0.25, stop_on_contact=True)
     assert not result.collided and result.time == 0.25
     expected = 2.0 * math.tan(steering) / 1.4 * 0.25
     assert world.pose[2] - heading0 == pytest.approx(expected, rel=1e-6)
+
+
+def test_env_steers_as_a_kinematic_bicycle():
+    """Action 0.5 of GCGHallwayEmpty-v0: half of 30 deg on a 1.4 m wheelbase at 2 m/s."""
+    env = gym.make("GCGHallwayEmpty-v0")
+    _, info = env.reset(seed=0)
+    _, _, _, _, after = env.step(np.array([0.5], np.float32))
+    expected = 2.0 * math.tan(math.radians(15.0)) / 1.4 * 0.25
+    assert after["heading"] - info["heading"] == pytest.approx(expected, rel=1e-6)
 
 
 @pytest.mark.parametrize("speed", [0.5, 2.0, 4.0, 10.0])

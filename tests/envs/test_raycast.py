@@ -32,7 +32,7 @@ def _free_poses(world: CarWorld, rng: np.random.Generator, n: int):
 def test_distances_equal_pymunk_segment_query_first(seed):
     rng = np.random.default_rng(seed)
     layout = generate_layout(rng, count=40)
-    world = CarWorld(2.0, 1.2, 1.4, 0.25)
+    world = CarWorld(2.0, 1.2, 0.25)
     world.set_layout(layout)
     world.body.position = (1e3, 1e3)  # park the car away: it is not part of the scene
     world.space.reindex_shapes_for_body(world.body)
