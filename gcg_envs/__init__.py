@@ -7,7 +7,9 @@ Importing this package registers every env id (idempotently)::
 
     env = gym.make("GCGHallway-v0", render_mode="rgb_array")
 
-It imports neither torch nor stable-baselines3.
+It imports neither torch nor stable-baselines3, nor pybullet: the 3D envs need the 3d extra,
+``pip install "gcg-nav[3d]"``, and ``gym.make`` of one without it raises an ``ImportError`` that
+says so.
 """
 
 from __future__ import annotations
@@ -26,7 +28,8 @@ ENV_IDS: dict[str, str] = {
     "GCGHallwayEmpty-v0": "gcg_envs.hallway2d:HallwayEmptyEnv",
 }
 
-#: The 3D env ids (pybullet); registered like the others, pybullet is imported only by make().
+#: The 3D env ids (pybullet, the 3d extra); registered like the others, pybullet is imported only
+#: by make().
 ENV_IDS_3D: dict[str, str] = {
     "GCGHallway3D-v0": "gcg_envs.hallway3d:Hallway3DEnv",
     "GCGForest3D-v0": "gcg_envs.forest3d:Forest3DEnv",
