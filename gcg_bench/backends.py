@@ -71,7 +71,7 @@ def run_local(
         pending = {pool.submit(run_task, task, progress_queue): task for task in tasks}
         try:
             while pending:
-                done, _ = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
+                done, _not_done = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
                 _drain(progress_queue, on_progress)
                 for future in done:
                     task = pending.pop(future)

@@ -8,7 +8,8 @@ Examples::
     gcg-bench list
 
 ``run`` skips finished runs and resumes interrupted ones from their last checkpoint, so the same
-command can be repeated after a crash or Ctrl-C. Everything is checked before the first run
+command can be repeated after a crash or Ctrl-C; with ``--keep-checkpoint`` a finished run also
+continues when the command asks for more ``--steps``. Everything is checked before the first run
 starts: names, algorithm/env pairs, hyperparameters and existing result files.
 """
 
@@ -79,6 +80,12 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument("--eval-episodes", type=_positive, default=10)
     run.add_argument("--eval-max-steps", type=_positive, default=1000, help="cap per episode")
     run.add_argument("--checkpoint-every", type=_positive, help="env steps (default: --eval-every)")
+    run.add_argument(
+        "--keep-checkpoint",
+        action="store_true",
+        help="keep each finished run's last checkpoint (model and replay buffer), so that the "
+        "same command with a larger --steps continues the runs",
+    )
     run.add_argument("--workers", type=_positive, default=os.cpu_count() or 1)
     run.add_argument("--threads", type=_positive, default=1, help="torch threads per run")
     run.add_argument("--backend", choices=sorted(BACKENDS), default="local")
@@ -116,6 +123,7 @@ def _plan(args: argparse.Namespace) -> list[RunTask]:
             checkpoint_every=args.checkpoint_every or args.eval_every,
             threads=args.threads,
             command=command,
+            keep_checkpoint=args.keep_checkpoint,
         )
         for env_id in args.envs
         for algo in args.algos
@@ -189,14 +197,14 @@ def _list(_: argparse.Namespace) -> int:
             if env_id != "default" and section:
                 print(f"  {'':13s} {env_id}: {section}")
     print("envs:")
-    for env_id, spec in ENVS.items():
-        runs = sorted(a for a, s in ALGOS.items() if spec.actions in s.actions)
+    for env_id, env_spec in ENVS.items():
+        runs = sorted(a for a, s in ALGOS.items() if env_spec.actions in s.actions)
         print(
-            f"  {env_id:22s} {spec.actions} actions, collision key {spec.collision_key!r}, "
-            f"algos: {','.join(runs)}"
+            f"  {env_id:22s} {env_spec.actions} actions, collision key "
+            f"{env_spec.collision_key!r}, algos: {','.join(runs)}"
         )
-        if spec.make_kwargs:
-            print(f"  {'':22s} gym.make kwargs: {spec.make_kwargs}")
+        if env_spec.make_kwargs:
+            print(f"  {'':22s} gym.make kwargs: {env_spec.make_kwargs}")
     return 0
 
 

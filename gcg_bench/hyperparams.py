@@ -7,6 +7,8 @@ one section per env that overrides it. ``--set key=value`` (every selected algor
 
 Runner keys (``policy``, ``n_envs``) are read by the runner; every other key must be a
 constructor argument of the algorithm's class, checked before any run starts.
+:func:`algo_kwargs` gives the constructor arguments the runner passes, so a script trains with
+the same settings: ``GCG(env=env, **algo_kwargs("gcg", "GCGHallway-v0"))``.
 """
 
 from __future__ import annotations
@@ -18,9 +20,16 @@ from typing import Any
 
 import yaml
 
-from gcg_bench.registry import ALGOS
+from gcg_bench.registry import ALGOS, ENVS, check_supported
 
-__all__ = ["HYPERPARAMS_DIR", "RUNNER_KEYS", "load_hyperparams", "parse_overrides"]
+__all__ = [
+    "HYPERPARAMS_DIR",
+    "RUNNER_KEYS",
+    "algo_kwargs",
+    "constructor_kwargs",
+    "load_hyperparams",
+    "parse_overrides",
+]
 
 HYPERPARAMS_DIR = Path(__file__).parent / "hyperparams"
 #: Keys the runner consumes instead of passing them to the algorithm.
@@ -82,7 +91,7 @@ def load_hyperparams(
     section = data.get(env_id) or {}
     params = {**data.get("default", {}), **section, **(overrides or {})}
     spec = ALGOS[algo]
-    accepted = set(inspect.signature(spec.load_class().__init__).parameters) - {"self"}
+    accepted = set(inspect.signature(spec.load_class()).parameters)
     reserved = {*_RESERVED, *spec.fixed, spec.collision_key_arg}
     allowed = (accepted - reserved) | set(RUNNER_KEYS)
     unknown = sorted(set(params) - allowed)
@@ -96,3 +105,34 @@ def load_hyperparams(
     if not isinstance(n_envs, int) or n_envs < 1:
         raise ValueError(f"{algo} on {env_id}: n_envs = {n_envs!r} must be an integer >= 1")
     return params
+
+
+def constructor_kwargs(algo: str, env_id: str, params: dict[str, Any]) -> dict[str, Any]:
+    """The keyword arguments of ``algo``'s class for the merged hyperparameters ``params``: the
+    policy (default ``"CnnPolicy"``), the algorithm's fixed settings (a GCG preset, DQN's
+    ``n_steps``), the env's collision info key where the class takes one, and every
+    non-runner key; not ``env``, ``seed``, ``device`` or ``verbose``."""
+    spec = ALGOS[algo]
+    kwargs: dict[str, Any] = {"policy": params.get("policy", "CnnPolicy"), **spec.fixed}
+    if spec.collision_key_arg:
+        kwargs[spec.collision_key_arg] = ENVS[env_id].collision_key
+    kwargs.update({k: v for k, v in params.items() if k not in RUNNER_KEYS})
+    return kwargs
+
+
+def algo_kwargs(algo: str, env_id: str, overrides: dict[str, Any] | None = None) -> dict[str, Any]:
+    """What ``gcg-bench run`` passes to ``algo``'s class on ``env_id`` besides the env, the seed,
+    ``device`` and ``verbose``, from ``hyperparams/<algo>.yml`` and ``overrides``::
+
+        from gcg_agent import GCG
+        from gcg_bench.hyperparams import algo_kwargs
+
+        model = GCG(env=gym.make("GCGHallway-v0"), **algo_kwargs("gcg", "GCGHallway-v0"))
+
+    The runner-only ``n_envs`` is left out: build that many envs (``make_vec_env``) yourself.
+
+    :raises ValueError: an unknown algorithm or env, a pair the registry does not support, or
+        as :func:`load_hyperparams`.
+    """
+    check_supported([algo], [env_id])
+    return constructor_kwargs(algo, env_id, load_hyperparams(algo, env_id, overrides))

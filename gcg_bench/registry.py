@@ -12,7 +12,7 @@ from __future__ import annotations
 import importlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, SupportsFloat
 
 import gymnasium as gym
 from gymnasium import spaces
@@ -79,7 +79,8 @@ class DistanceInfo(gym.Wrapper):
 
     def __init__(self, env: gym.Env) -> None:
         super().__init__(env)
-        self.dt = 1.0 / float(env.unwrapped.config["policy_frequency"])  # [s]
+        config = env.unwrapped.config  # type: ignore[attr-defined]  # highway-env's AbstractEnv
+        self.dt = 1.0 / float(config["policy_frequency"])  # [s]
         self.distance = 0.0  # [m]
 
     def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
@@ -87,7 +88,7 @@ class DistanceInfo(gym.Wrapper):
         self.distance = 0.0
         return obs, {**info, "distance": 0.0}
 
-    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+    def step(self, action: Any) -> tuple[Any, SupportsFloat, bool, bool, dict[str, Any]]:
         obs, reward, terminated, truncated, info = self.env.step(action)
         self.distance += abs(float(info["speed"])) * self.dt
         return obs, reward, terminated, truncated, {**info, "distance": self.distance}

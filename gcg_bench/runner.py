@@ -1,12 +1,20 @@
 """One gcg-bench run: train an algorithm on an env with one seed, evaluating and checkpointing.
 
 :func:`run_task` is what every backend executes (in a pool process or a Ray task). It trains for
-``steps`` env steps, evaluates the deterministic policy every ``eval_every`` steps on a separate
-env (``eval_episodes`` episodes, each capped at ``eval_max_steps``), records every collision
-during training with its speed, checkpoints (model, replay buffer, curve so far) every
-``checkpoint_every`` steps, and finally writes the result file atomically. Started again, it
-skips a finished run and resumes an interrupted one from its checkpoint. The final model is
-saved next to the result as ``seed_<n>.zip`` (``Algo.load`` it to inspect the trained policy).
+``steps`` env steps, evaluates the deterministic policy every ``eval_every`` steps (the same code
+for every algorithm: :class:`_Recorder`), records every collision during training with its
+speed, checkpoints (model, replay buffer, curve so far) every ``checkpoint_every`` steps, and
+finally writes the result file atomically. Started again, it skips a finished run and resumes an
+interrupted one from its checkpoint. The final model is saved next to the result as
+``seed_<n>.zip`` (``Algo.load`` it to inspect the trained policy). With ``keep_checkpoint`` the
+last checkpoint stays too, and the same run asked for more ``steps`` continues from it.
+
+Evaluation: ``eval_episodes`` episodes run side by side, one env each (``make_env`` with the
+step cap ``eval_max_steps``), and the deterministic policy acts on all their observations in one
+``predict`` call per step (:func:`gcg_envs.evaluation.evaluate_distance_batched`); episode ``i``
+resets with seed ``eval_seed + i``, ``eval_seed = 10_000 + 100 * seed`` unless given. It reads
+and reseeds only the eval envs, never the global numpy/torch random streams that training draws
+from, so evaluating does not change the training run.
 """
 
 from __future__ import annotations
@@ -23,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from gcg_bench.hyperparams import RUNNER_KEYS
+from gcg_bench.hyperparams import constructor_kwargs
 from gcg_bench.registry import ALGOS, ENVS, make_env
 from gcg_bench.results import (
     SCHEMA,
@@ -46,7 +54,11 @@ class RunTask:
     """Everything one run needs; picklable, so any backend can ship it.
 
     :param eval_seed: episode ``i`` of every evaluation resets with ``eval_seed + i`` (default:
-        ``10_000 + 1000 * seed``), so all evaluation points of a run see the same layouts.
+        ``10_000 + 100 * seed``, the seeds of the learning curves recorded before gcg-bench), so
+        all evaluation points of a run see the same layouts.
+    :param keep_checkpoint: keep the last checkpoint (model and replay buffer) next to the
+        result, so that the same run with a larger ``steps`` continues it (not part of the
+        run's identity).
     """
 
     algo: str
@@ -62,6 +74,7 @@ class RunTask:
     threads: int = 1
     command: str = ""
     eval_seed: int | None = field(default=None)
+    keep_checkpoint: bool = False
 
     @property
     def name(self) -> str:
@@ -80,7 +93,7 @@ class RunTask:
 
     @property
     def _eval_seed(self) -> int:
-        return 10_000 + 1000 * self.seed if self.eval_seed is None else self.eval_seed
+        return 10_000 + 100 * self.seed if self.eval_seed is None else self.eval_seed
 
 
 def identity_of(task: RunTask) -> dict[str, Any]:
@@ -94,7 +107,18 @@ def _identity_of_result(result: dict[str, Any]) -> dict[str, Any]:
     return {"steps": result["steps"], "hyperparams": result["hyperparams"], **result["settings"]}
 
 
-def _mismatch(path: Path, found: dict[str, Any], task: RunTask) -> CorruptResultError:
+def _continues(found: dict[str, Any], task: RunTask) -> bool:
+    """Whether a run of identity ``found`` is this task with fewer steps."""
+    wanted = identity_of(task)
+    same = {k: v for k, v in found.items() if k != "steps"} == {
+        k: v for k, v in wanted.items() if k != "steps"
+    }
+    return same and found["steps"] < wanted["steps"]
+
+
+def _mismatch(
+    path: Path, found: dict[str, Any], task: RunTask, hint: str = ""
+) -> CorruptResultError:
     """The error for a file made with other settings, naming only the settings that differ."""
     wanted = identity_of(task)
     flat_found = {**found.get("hyperparams", {}), **found}
@@ -103,28 +127,40 @@ def _mismatch(path: Path, found: dict[str, Any], task: RunTask) -> CorruptResult
                   if flat_found.get(k) != flat_wanted.get(k))  # fmt: skip
     diff = ", ".join(f"{k}: {flat_found.get(k)!r} there, {flat_wanted.get(k)!r} now" for k in keys)
     return CorruptResultError(
-        f"{path} was made with other settings ({diff}): use another --out or delete it"
+        f"{path} was made with other settings ({diff}): use another --out or delete it{hint}"
     )
 
 
 def task_status(task: RunTask) -> str:
-    """``"complete"``, ``"resume"`` (a checkpoint exists) or ``"new"``.
+    """``"complete"``, ``"resume"`` (a checkpoint of this run, or of it with fewer steps, exists)
+    or ``"new"``.
+
+    A finished run with fewer steps resumes from its kept checkpoint (``keep_checkpoint``); an
+    unfinished one from its last checkpoint, to the new ``steps``.
 
     :raises CorruptResultError: a bad result or checkpoint file, or a result of the same
         (env, algo, seed) made with other settings (it would be silently mixed in otherwise).
     """
     out = Path(task.out)
     path = result_path(out, task.env, task.algo, task.seed)
+    ckpt = _existing_checkpoint(checkpoint_dir(out, task.env, task.algo, task.seed))
     if path.exists():
         result = load_result(path)
-        if _identity_of_result(result) != identity_of(task):
-            raise _mismatch(path, _identity_of_result(result), task)
-        return "complete"
-    ckpt = _existing_checkpoint(checkpoint_dir(out, task.env, task.algo, task.seed))
-    if ckpt is None:
+        found = _identity_of_result(result)
+        if found == identity_of(task):
+            return "complete"
+        if not _continues(found, task):
+            raise _mismatch(path, found, task)
+        if ckpt is None:
+            hint = (
+                f" (to run it on to {task.steps} steps, its last checkpoint is needed: "
+                "gcg-bench run --keep-checkpoint keeps it)"
+            )
+            raise _mismatch(path, found, task, hint)
+    elif ckpt is None:
         return "new"
     state = _load_state(ckpt)
-    if state["identity"] != identity_of(task):
+    if state["identity"] != identity_of(task) and not _continues(state["identity"], task):
         raise _mismatch(ckpt, state["identity"], task)
     return "resume"
 
@@ -169,7 +205,10 @@ class _Recorder:
         self.task, self.state, self.progress = task, state, progress
         spec = ENVS[task.env]
         self.collision_key, self.speed_key = spec.collision_key, spec.speed_key
-        self.eval_env = make_env(task.env, max_episode_steps=task.eval_max_steps)
+        self.eval_envs = [
+            make_env(task.env, max_episode_steps=task.eval_max_steps)
+            for _ in range(task.eval_episodes)
+        ]
         done = state["num_timesteps"]
         self.next_eval = (done // task.eval_every + 1) * task.eval_every
         self.next_checkpoint = (done // task.checkpoint_every + 1) * task.checkpoint_every
@@ -203,12 +242,13 @@ class _Recorder:
             self.next_report = steps + self.report_every
 
     def evaluate(self, model: Any) -> None:
-        from gcg_envs.evaluation import evaluate_distance
+        """Append a curve point: the distances of the deterministic policy's episodes [m]."""
+        from gcg_envs.evaluation import evaluate_distance_batched
 
-        distances = evaluate_distance(
-            self.eval_env,
+        begin = time.perf_counter()
+        distances = evaluate_distance_batched(
+            self.eval_envs,
             lambda obs: model.predict(obs, deterministic=True)[0],
-            self.task.eval_episodes,
             seed=self.task._eval_seed,
         )
         self.state["curve"].append(
@@ -219,8 +259,13 @@ class _Recorder:
                 "train_collisions": len(self.state["collision_steps"]),
                 "train_mean_speed": self._mean_speed_since_last_eval(),
                 "wall_clock_s": self.wall_clock(),
+                "eval_s": time.perf_counter() - begin,
             }
         )
+
+    def close(self) -> None:
+        for env in self.eval_envs:
+            env.close()
 
     def _mean_speed_since_last_eval(self) -> float | None:
         """[m/s] mean ``info["speed"]`` of the training steps since the previous eval point
@@ -249,18 +294,14 @@ class _Recorder:
 
 
 def _build(task: RunTask, vec_env: Any, ckpt: Path | None) -> Any:
-    spec = ALGOS[task.algo]
-    cls = spec.load_class()
-    kwargs = {k: v for k, v in task.hyperparams.items() if k not in RUNNER_KEYS}
-    if spec.collision_key_arg:
-        kwargs[spec.collision_key_arg] = ENVS[task.env].collision_key
+    cls: Any = ALGOS[task.algo].load_class()
     if ckpt is not None:
         model = cls.load(ckpt / "model.zip", env=vec_env, device="cpu")
         if (ckpt / "replay_buffer.pkl").exists():
             model.load_replay_buffer(ckpt / "replay_buffer.pkl")
         return model
-    policy = task.hyperparams.get("policy", "CnnPolicy")
-    return cls(policy, vec_env, seed=task.seed, device="cpu", verbose=0, **spec.fixed, **kwargs)
+    kwargs = constructor_kwargs(task.algo, task.env, task.hyperparams)
+    return cls(env=vec_env, seed=task.seed, device="cpu", verbose=0, **kwargs)
 
 
 def run_task(task: RunTask, progress: Any = None) -> dict[str, Any]:
@@ -281,6 +322,9 @@ def run_task(task: RunTask, progress: Any = None) -> dict[str, Any]:
     ckpt = _existing_checkpoint(checkpoint_dir(out, task.env, task.algo, task.seed))
     if ckpt is not None:
         state = _load_state(ckpt)
+        if state["identity"]["steps"] < task.steps:  # a run with fewer steps goes on as this one
+            state["continued_from_steps"] = state["identity"]["steps"]
+            state["identity"] = identity_of(task)
     else:
         state = {
             "identity": identity_of(task),
@@ -311,6 +355,8 @@ def run_task(task: RunTask, progress: Any = None) -> dict[str, Any]:
     )
     if not state["curve"] or state["curve"][-1]["env_steps"] < model.num_timesteps:
         recorder.evaluate(model)
+    if task.keep_checkpoint:
+        recorder.checkpoint(model)
     result = {
         "schema": SCHEMA,
         "status": "complete",
@@ -325,6 +371,7 @@ def run_task(task: RunTask, progress: Any = None) -> dict[str, Any]:
         "date": dt.date.today().isoformat(),
         "command": task.command,
         "resumed": ckpt is not None,
+        "continued_from_steps": state.get("continued_from_steps"),
         "wall_clock_s": recorder.wall_clock(),
         "curve": state["curve"],
         "train_collisions": len(state["collision_steps"]),
@@ -334,11 +381,14 @@ def run_task(task: RunTask, progress: Any = None) -> dict[str, Any]:
     model.save(path.with_suffix(".zip"))  # the final weights, next to the result (no buffer)
     atomic_write_json(path, json.loads(json.dumps(result)))
     final_ckpt = checkpoint_dir(out, task.env, task.algo, task.seed)
-    for leftover in (final_ckpt, final_ckpt.with_name(final_ckpt.name + ".old")):
+    leftovers = [final_ckpt.with_name(final_ckpt.name + ".old")]
+    if not task.keep_checkpoint:
+        leftovers.append(final_ckpt)
+    for leftover in leftovers:
         if leftover.exists():
             shutil.rmtree(leftover)
     vec_env.close()
-    recorder.eval_env.close()
+    recorder.close()
     if progress is not None:
         progress.put((task.name, task.steps, task.steps))
     return {"name": task.name, "status": "resumed" if ckpt else "done", "path": str(path)}

@@ -59,7 +59,7 @@ def _as_tasks(scores_per_task: Sequence[ArrayLike]) -> list[np.ndarray]:
 
 def _stratified_ci(
     samples: list[np.ndarray],
-    statistic: Callable[..., np.ndarray],
+    statistic: Callable[..., float | np.ndarray],
     confidence: float,
     n_resamples: int,
     seed: int,
@@ -105,7 +105,7 @@ def bootstrap_ci(
     """
     tasks = _as_tasks(scores_per_task)
 
-    def pooled(*samples: np.ndarray, axis: int = -1) -> np.ndarray:
+    def pooled(*samples: np.ndarray, axis: int = -1) -> float | np.ndarray:
         return statistic(np.concatenate(samples, axis=axis), axis=axis)
 
     return _stratified_ci(tasks, pooled, confidence, n_resamples, seed)

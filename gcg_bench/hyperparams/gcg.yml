@@ -1,7 +1,7 @@
 # GCG, collision preset (Kahn et al. 2018, "our approach"): H = 16 collision probabilities,
 # sigmoid cross-entropy, no bootstrap. The paper uses K = 4096 samples, 4 gradient steps per env
-# step and lr 1e-4; on a 2-core CPU that costs ~170 ms per env step, so the benchmark uses the
-# settings docs/benchmarks.md measured to fit a 50k-step run in about 30 minutes.
+# step and lr 1e-4; that does not fit a 50k-step run on a 2-core CPU, so `default` uses fewer
+# samples and gradient steps (timings: docs/benchmarks.md).
 # `default` applies to every env; an env's section overrides it (rl-baselines3-zoo style).
 # Runner keys: policy, n_envs. Every other key is a GCG constructor argument.
 default:
@@ -19,4 +19,15 @@ GCGHallwayDiscrete-v0:
   exploration_schedule: [[0, 1.0], [10000, 0.01]]
 highway-fast-v0:
   exploration_schedule: [[0, 1.0], [10000, 0.01]]
-GCGHallway-v0: {}
+# The settings of record, behind the learning curve of record in docs/benchmarks.md
+# (`gcg-bench run --algos gcg --envs GCGHallway-v0 --steps 50000`): uniformly random actions for
+# the first 20000 steps, random shooting that holds each sampled action for 2 steps, and
+# deterministic predictions (evaluation) with a running average of the weights over about 1000
+# gradient steps; batch_size and buffer_size from `default`. The one place these numbers live.
+GCGHallway-v0:
+  num_samples: 256
+  planner_kwargs: {hold: 2}
+  learning_rate: 3.0e-4
+  learning_starts: 20000
+  average_tau: 0.001
+  gradient_steps: 1

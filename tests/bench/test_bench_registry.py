@@ -86,3 +86,38 @@ def test_every_env_builds_with_the_declared_actions_and_four_frames(env_id):
     _, _, _, _, info = env.step(space.sample())
     assert ENVS[env_id].collision_key in info and "distance" in info
     env.close()
+
+
+def test_algo_kwargs_give_the_settings_of_record_for_gcg_on_the_hallway():
+    """The GCGHallway-v0 section of gcg.yml is the learning figure's settings of record."""
+    kwargs = hp.algo_kwargs("gcg", "GCGHallway-v0")
+    assert kwargs == {
+        "policy": "CnnPolicy",
+        "preset": "collision",
+        "collision_key": "collision",
+        "num_samples": 256,
+        "planner_kwargs": {"hold": 2},
+        "learning_rate": 3.0e-4,
+        "learning_starts": 20000,
+        "average_tau": 0.001,
+        "gradient_steps": 1,
+        "batch_size": 32,
+        "buffer_size": 100000,
+    }
+    assert hp.algo_kwargs("gcg", "GCGHallway-v0", {"num_samples": 8})["num_samples"] == 8
+    assert hp.algo_kwargs("dqn-nstep", "GCGHallwayDiscrete-v0")["n_steps"] == 5
+    assert "n_envs" not in hp.algo_kwargs("ppo", "GCGHallway-v0")  # a runner key
+    with pytest.raises(ValueError, match="dqn cannot run on GCGHallway-v0"):
+        hp.algo_kwargs("dqn", "GCGHallway-v0")
+    with pytest.raises(ValueError, match="algorithm 'sac' is not known"):
+        hp.algo_kwargs("sac", "GCGHallway-v0")
+
+
+def test_algo_kwargs_build_the_algorithm_as_the_readme_does():
+    from gcg_agent import GCG
+
+    env = make_env("GCGHallway-v0")
+    model = GCG(env=env, **hp.algo_kwargs("gcg", "GCGHallway-v0", {"buffer_size": 100}))
+    assert (model.num_samples, model.learning_starts, model.average_tau) == (256, 20000, 0.001)
+    assert model.planner_kwargs == {"hold": 2} and model.gradient_steps == 1
+    env.close()
