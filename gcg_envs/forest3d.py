@@ -101,7 +101,13 @@ class Forest3DEnv(Hallway3DBase):
 
     ## Version History
 
-    * v0: initial version.
+    A change to the dynamics, observation or reward bumps the id (``GCGForest3D-v1``) and adds a
+    line here.
+
+    * v0: the initial version (gcg-nav 0.1.0): 40 trunks of 0.3-0.8 m in a fenced 40 x 40 m
+      square, a 0.8 x 0.8 x 0.2 m quadrotor at 1.5 m moving as a unicycle (yaw rate +-60 deg/s,
+      speed 0.5-3.0 m/s), four stacked 36 x 64 ``ER_TINY_RENDERER`` frames, reward = metres flown,
+      termination on contact, truncation after 1000 steps.
     """
 
     outside_eye: ClassVar[tuple[float, float, float]] = (-6.0, 0.0, 4.0)

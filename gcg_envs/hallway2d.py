@@ -75,7 +75,13 @@ class HallwayEnv(HallwayBase):
 
     ## Version History
 
-    * v0: initial version.
+    A change to the dynamics, observation or reward bumps the id (``GCGHallway-v1``) and adds a
+    line here, so that a paper that cites ``GCGHallway-v0`` names one fixed task.
+
+    * v0: the initial version (gcg-nav 0.1.0): the paper's loop hallway with 21 obstacles, a
+      pymunk kinematic-bicycle car (2.0 x 1.2 m, wheelbase 1.4 m, +-30 deg) at 2 m/s, steps of
+      0.25 s in sub-steps of at most 0.25 m, four stacked 36 x 64 ray-cast frames, reward =
+      metres driven, termination on contact, truncation after 1000 steps.
     """
 
     def __init__(
@@ -122,7 +128,22 @@ class HallwayEnv(HallwayBase):
 
 
 class HallwayDiscreteEnv(HallwayEnv):
-    """``GCGHallwayDiscrete-v0``: :class:`HallwayEnv` with ``Discrete(3)`` steering (-1, 0, +1)."""
+    """``GCGHallwayDiscrete-v0``: :class:`HallwayEnv` with ``Discrete(3)`` steering.
+
+    ## Description
+
+    ``GCGHallway-v0`` with ``config={"action": {"type": "discrete"}}``; everything else is as in
+    its card (:class:`HallwayEnv`, ``docs/envs/hallway.md``).
+
+    ## Action Space
+
+    ``Discrete(3)``: steer -1, 0 or +1 of the maximum angle (30 deg); ``action.steering`` lists
+    other fractions.
+
+    ## Version History
+
+    * v0: the initial version (gcg-nav 0.1.0): ``GCGHallway-v0`` v0 with ``Discrete(3)`` steering.
+    """
 
     @classmethod
     def default_config(cls) -> dict[str, Any]:
@@ -130,7 +151,17 @@ class HallwayDiscreteEnv(HallwayEnv):
 
 
 class HallwayEmptyEnv(HallwayEnv):
-    """``GCGHallwayEmpty-v0``: :class:`HallwayEnv` without clutter (the bare loop corridor)."""
+    """``GCGHallwayEmpty-v0``: :class:`HallwayEnv` without clutter (the bare loop corridor).
+
+    ## Description
+
+    ``GCGHallway-v0`` with ``config={"clutter": {"count": 0}}``; everything else is as in its card
+    (:class:`HallwayEnv`, ``docs/envs/hallway.md``).
+
+    ## Version History
+
+    * v0: the initial version (gcg-nav 0.1.0): ``GCGHallway-v0`` v0 without obstacles.
+    """
 
     @classmethod
     def default_config(cls) -> dict[str, Any]:

@@ -134,7 +134,13 @@ class Hallway3DEnv(Hallway3DBase):
 
     ## Version History
 
-    * v0: initial version.
+    A change to the dynamics, observation or reward bumps the id (``GCGHallway3D-v1``) and adds a
+    line here.
+
+    * v0: the initial version (gcg-nav 0.1.0): the layouts of ``GCGHallway-v0`` in pybullet 3.2,
+      walls 3 m and obstacles 1 m tall, a 2.0 x 1.2 x 0.5 m kinematic-bicycle car at 2 m/s, four
+      stacked 36 x 64 ``ER_TINY_RENDERER`` frames, reward, episode end and info as
+      ``GCGHallway-v0`` v0.
     """
 
     map_half = OUTER_HALF  # [m] the map is the square |x|, |y| < map_half

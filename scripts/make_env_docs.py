@@ -1,13 +1,15 @@
-"""Regenerate the env card's config table and pictures.
+"""Regenerate the env cards' config tables and the 2D card's pictures.
 
 Writes ``docs/img/hallway_topdown.png`` (top-down render), ``docs/img/hallway_camera.png`` (the
-four stacked camera frames of the same moment, enlarged) and the table of every config key
-between the ``config-table`` markers of ``docs/envs/hallway.md``.
+four stacked camera frames of the same moment, enlarged) and, between the ``config-table``
+markers, the table of every key of :data:`gcg_envs.config.SCHEMA` in ``docs/envs/hallway.md``
+and of GCGForest3D-v0's own ``forest.*`` keys in ``docs/envs/forest3d.md`` (which imports
+pybullet, the 3d extra).
 
 Usage::
 
     python scripts/make_env_docs.py          # write
-    python scripts/make_env_docs.py --check  # exit 1 if the table in the card is out of date
+    python scripts/make_env_docs.py --check  # exit 1 if a table in a card is out of date
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 CARD = ROOT / "docs" / "envs" / "hallway.md"
+FOREST_CARD = ROOT / "docs" / "envs" / "forest3d.md"
 START, END = "<!-- config-table:start -->", "<!-- config-table:end -->"
 
 
@@ -38,19 +41,28 @@ def _rows(schema: Mapping[str, Any], path: str = "") -> Iterator[str]:
             yield from _rows(spec, name)
 
 
-def config_table() -> str:
-    """Markdown table of every key of :data:`gcg_envs.config.SCHEMA`."""
+def config_table(schema: Mapping[str, Any] | None = None, path: str = "") -> str:
+    """Markdown table of every key of ``schema`` (default :data:`gcg_envs.config.SCHEMA`), its
+    keys named below ``path``."""
     from gcg_envs.config import SCHEMA
 
     header = ["| key | default | unit | meaning |", "|---|---|---|---|"]
-    return "\n".join([*header, *_rows(SCHEMA)])
+    return "\n".join([*header, *_rows(SCHEMA if schema is None else schema, path)])
 
 
-def card_with_table(text: str) -> str:
-    """The card text with the table between the markers replaced by the current one."""
+def card_with_table(text: str, table: str | None = None) -> str:
+    """The card text with the table between the markers replaced by ``table`` (default: the
+    current :func:`config_table`)."""
     before, rest = text.split(START, 1)
     _, after = rest.split(END, 1)
-    return f"{before}{START}\n{config_table()}\n{END}{after}"
+    return f"{before}{START}\n{config_table() if table is None else table}\n{END}{after}"
+
+
+def tables() -> dict[Path, str]:
+    """Each card and the config table it holds."""
+    from gcg_envs.forest3d import FOREST_SCHEMA
+
+    return {CARD: config_table(), FOREST_CARD: config_table(FOREST_SCHEMA, "forest")}
 
 
 def write_pictures(seed: int = 3, steps: int = 12) -> None:
@@ -86,16 +98,21 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--check", action="store_true", help="only check the config table")
     args = parser.parse_args(argv)
     sys.path.insert(0, str(ROOT))
-    text = CARD.read_text()
-    updated = card_with_table(text)
+    stale = []
+    for card, table in tables().items():
+        text = card.read_text()
+        updated = card_with_table(text, table)
+        if updated == text:
+            continue
+        stale.append(card)
+        if not args.check:
+            card.write_text(updated)
+            print(f"wrote the config table of {card}")
     if args.check:
-        if updated != text:
-            print(f"{CARD} is out of date: run python scripts/make_env_docs.py", file=sys.stderr)
-            return 1
-        return 0
+        for card in stale:
+            print(f"{card} is out of date: run python scripts/make_env_docs.py", file=sys.stderr)
+        return 1 if stale else 0
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
-    CARD.write_text(updated)
-    print(f"wrote the config table of {CARD}")
     write_pictures()
     return 0
 

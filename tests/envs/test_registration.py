@@ -2,19 +2,31 @@
 
 from __future__ import annotations
 
+import re
 import subprocess
 import sys
 import warnings
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
 import pytest
+from gymnasium.envs.registration import load_env_creator
 from gymnasium.utils.env_checker import check_env as gym_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import SubprocVecEnv
 
 import gcg_envs
+
+CARDS = Path(__file__).resolve().parents[2] / "docs" / "envs"
+CARD_OF = {
+    "GCGHallway-v0": "hallway.md",
+    "GCGHallwayDiscrete-v0": "hallway.md",
+    "GCGHallwayEmpty-v0": "hallway.md",
+    "GCGHallway3D-v0": "hallway3d.md",
+    "GCGForest3D-v0": "forest3d.md",
+}
 
 CHECKED = [
     ("GCGHallway-v0", None),
@@ -28,6 +40,19 @@ CHECKED = [
 def test_every_id_is_registered():
     assert set(gcg_envs.ENV_IDS) <= set(gym.registry)
     assert set(gcg_envs.ENV_IDS) == {"GCGHallway-v0", "GCGHallwayDiscrete-v0", "GCGHallwayEmpty-v0"}
+
+
+@pytest.mark.parametrize("env_id", sorted({**gcg_envs.ENV_IDS, **gcg_envs.ENV_IDS_3D}))
+def test_every_id_has_a_version_history_in_its_docstring_and_card(env_id):
+    """Gymnasium's convention: the env card names what each version of the id is."""
+    version = env_id.rsplit("-v", 1)[1]
+    if env_id in gcg_envs.ENV_IDS_3D:
+        pytest.importorskip("pybullet")
+    doc = load_env_creator(gym.spec(env_id).entry_point).__doc__
+    history = doc.split("## Version History", 1)[1]
+    assert re.search(rf"^\s*\* v{version}: \S", history, re.MULTILINE), env_id
+    card = (CARDS / CARD_OF[env_id]).read_text().split("## Version History", 1)[1]
+    assert f"- v{version} (`{env_id}`): " in card
 
 
 def test_register_is_idempotent():
