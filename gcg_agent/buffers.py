@@ -14,11 +14,15 @@ that starts at a stored observation ``o_t`` and holds the next ``horizon`` actio
 For value presets a window also returns the rewards and the observation to bootstrap from after
 ``bootstrap_steps`` steps (or fewer, at a truncation), like SB3's ``NStepReplayBuffer``.
 
-Memory: stacked image observations (frames stacked in the channel axis, as GCGHallway-v0 or
-``VecFrameStack`` produce them) store each frame once, so 10^6 transitions of 36 x 64 grayscale
-frames take 2.3 GB instead of 9.2 GB for the 4-frame stacks. Every added observation is checked
-against the previous one, so a stack that does not slide frame by frame raises an error instead of
-silently storing wrong data.
+Memory: frame-stacked image observations (frames stacked in the channel axis, oldest first, as
+GCGHallway-v0 or ``VecFrameStack`` produce them) store each frame once, so 10^6 transitions of
+36 x 64 grayscale frames take 2.3 GB instead of 9.2 GB for the 4-frame stacks. Nobody has to say
+that observations are stacks: the buffer keeps the channel counts ``c`` (divisors of the channel
+count, below it) under which every observation so far continued the previous one of its episode
+(``obs[:-c] == previous[c:]``), and stores the last ``c`` channels of each observation for the
+smallest of them. When an observation rules that ``c`` out, what is stored is re-encoded exactly
+for the next one left, or as full observations when none is left (single camera images, from
+their second step on), and the buffer goes on: never an error, never wrong data.
 """
 
 from __future__ import annotations
@@ -32,9 +36,23 @@ from stable_baselines3.common.buffers import BaseBuffer, ReplayBuffer
 from stable_baselines3.common.preprocessing import get_action_dim, is_image_space
 from stable_baselines3.common.vec_env import VecNormalize
 
-from gcg_agent.uncertainty import bootstrap_counts
+__all__ = ["SequenceReplayBuffer", "SequenceSamples", "bootstrap_counts"]
 
-__all__ = ["SequenceReplayBuffer", "SequenceSamples"]
+#: Bytes of full observations rebuilt at a time when the storage is re-encoded.
+_REENCODE_CHUNK_BYTES = 64 * 2**20
+
+
+def bootstrap_counts(rng: np.random.Generator, shape: tuple[int, ...], members: int) -> np.ndarray:
+    """Poisson(1) counts of shape ``shape + (members,)``, uint8: how often each member's
+    bootstrap resample holds each transition (about 37% of them not at all)."""
+    return np.minimum(rng.poisson(1.0, size=(*shape, members)), 255).astype(np.uint8)
+
+
+def _repeats_last_frame(stack: np.ndarray, c: int) -> bool:
+    """Whether a (C, H, W) stack is its last ``c``-channel frame repeated C / c times."""
+    return all(
+        np.array_equal(stack[j * c : (j + 1) * c], stack[-c:]) for j in range(len(stack) // c - 1)
+    )
 
 
 class SequenceSamples(NamedTuple):
@@ -84,20 +102,11 @@ class SequenceReplayBuffer(ReplayBuffer):
     :param horizon: H, the window length.
     :param bootstrap_steps: N for value presets (0: no bootstrap data is returned).
     :param collision_key: the info key holding the collision label, e.g. ``"crashed"``.
-    :param dedup_frames: store stacked image frames once (only for image spaces).
-    :param frame_channels: channels per frame in a stacked image (1 for grayscale).
+    :param dedup_frames: store each frame of frame-stacked image observations once, the stacking
+        detected from the data (see the module docstring); False stores full observations.
     :param ensemble_size: members of a bootstrap ensemble; above 1 every transition stores one
-        Poisson(1) count per member (:func:`~gcg_agent.uncertainty.bootstrap_counts`), returned
-        as ``member_weights`` of the windows that start there.
-    :param collision_fraction: the fraction of each batch drawn from the windows that contain a
-        collision (a stored step whose label is 1), the rest uniformly from all windows; in [0, 1].
-        A crash window is drawn by picking a stored collision uniformly and a start 0..H-1 steps
-        before it, within its episode; a draw whose window is not valid (it would cross the write
-        pointer) and the whole share while no collision is stored are drawn uniformly instead.
-        This over-samples the rare collision data, and so raises the predicted collision
-        probabilities: the planner still ranks sequences by them, but they are no longer
-        calibrated (risk margins and speed costs read them as probabilities). 0 (default, the
-        paper): uniform windows.
+        Poisson(1) count per member (:func:`bootstrap_counts`), returned as ``member_weights`` of
+        the windows that start there.
     """
 
     def __init__(
@@ -113,9 +122,7 @@ class SequenceReplayBuffer(ReplayBuffer):
         bootstrap_steps: int = 0,
         collision_key: str = "collision",
         dedup_frames: bool = True,
-        frame_channels: int = 1,
         ensemble_size: int = 1,
-        collision_fraction: float = 0.0,
     ) -> None:
         if not isinstance(observation_space, spaces.Box):
             raise ValueError(f"GCG needs a Box observation space, got {observation_space}")
@@ -130,16 +137,6 @@ class SequenceReplayBuffer(ReplayBuffer):
             raise ValueError(
                 f"horizon = {horizon} must be >= 1 and bootstrap_steps = {bootstrap_steps} >= 0"
             )
-        if (
-            isinstance(collision_fraction, bool)
-            or not isinstance(collision_fraction, (int, float, np.integer, np.floating))
-            or not 0.0 <= collision_fraction <= 1.0
-        ):
-            raise ValueError(
-                f"collision_fraction = {collision_fraction!r} must be a number in [0, 1]: the "
-                "fraction of each batch drawn from windows that contain a collision"
-            )
-        self.collision_fraction = float(collision_fraction)
         BaseBuffer.__init__(self, buffer_size, observation_space, action_space, device, n_envs)
         self.buffer_size = max(buffer_size // n_envs, 1)
         self.optimize_memory_usage = False
@@ -150,17 +147,21 @@ class SequenceReplayBuffer(ReplayBuffer):
 
         shape = self.obs_shape
         channels = shape[0] if len(shape) == 3 else 0
-        self.dedup = bool(
+        stackable = (
             dedup_frames
             and is_image_space(observation_space, check_channels=False)
             and len(shape) == 3
-            and channels > frame_channels
-            and channels % frame_channels == 0
         )
-        self.frame_channels = frame_channels if self.dedup else channels
-        self.n_frames = channels // frame_channels if self.dedup else 1
+        #: Frame sizes ``c`` (channels) that every observation so far is consistent with.
+        self.frame_candidates = (
+            tuple(c for c in range(1, channels) if channels % c == 0) if stackable else ()
+        )
+        self.dedup = bool(self.frame_candidates)
+        #: Channels stored per transition: the smallest candidate, else the whole observation.
+        self.frame_channels = self.frame_candidates[0] if self.dedup else channels
+        self.n_frames = channels // self.frame_channels if self.dedup else 1
         n, e = self.buffer_size, n_envs
-        store_shape = (frame_channels, *shape[1:]) if self.dedup else shape
+        store_shape = (self.frame_channels, *shape[1:]) if self.dedup else shape
         self.observations = np.zeros((n, e, *store_shape), dtype=observation_space.dtype)
         self.actions = np.zeros((n, e, self.action_dim), dtype=np.float32)
         self.rewards = np.zeros((n, e), dtype=np.float32)
@@ -182,6 +183,9 @@ class SequenceReplayBuffer(ReplayBuffer):
         self.start_stacks: dict[int, dict[int, np.ndarray]] = {}
         self._episode_age = np.zeros(e, dtype=np.int64)
         self._previous_obs: np.ndarray | None = None
+        # Positions from the write pointer on that a re-encoding of a full buffer could not
+        # rebuild (their older frames were overwritten); never sampled, they age out as written.
+        self._stale = 0
         # SB3's ReplayBuffer API exposes these; they alias the arrays above.
         self.dones, self.timeouts = self.ends, np.zeros((1, e), dtype=np.float32)
 
@@ -224,28 +228,16 @@ class SequenceReplayBuffer(ReplayBuffer):
         """Store one step of every env (SB3's ``ReplayBuffer.add`` signature)."""
         obs = np.asarray(obs).reshape((self.n_envs, *self.obs_shape))
         labels = self._labels(infos)
-        pos = self.pos
+        pos, ages = self.pos, self._episode_age
+        if self.dedup:  # first: a re-encoding rebuilds the sparse stacks too
+            self._check_frames(obs, ages > 0)
         self.final_observations.pop(pos, None)
         self.start_stacks.pop(pos, None)
-        ages = self._episode_age
-        if self.dedup:
+        if self.dedup:  # still: the check may have switched to full observations
             c = self.frame_channels
-            for env in range(self.n_envs):
-                if ages[env] > 0:
-                    assert self._previous_obs is not None
-                    if not np.array_equal(obs[env, :-c], self._previous_obs[env, c:]):
-                        raise ValueError(
-                            "SequenceReplayBuffer(dedup_frames=True) expects stacked frames that "
-                            f"slide by {c} channel(s) per step (oldest first), but observation "
-                            f"{self.pos} of env {env} does not continue the previous one; pass "
-                            "replay_buffer_kwargs={'frame_channels': ...} or "
-                            "{'dedup_frames': False}"
-                        )
-                elif not all(
-                    np.array_equal(obs[env, j * c : (j + 1) * c], obs[env, -c:])
-                    for j in range(self.n_frames - 1)
-                ):
-                    self.start_stacks.setdefault(pos, {})[env] = obs[env].copy()
+            for env in np.flatnonzero(ages == 0):
+                if not _repeats_last_frame(obs[env], c):
+                    self.start_stacks.setdefault(pos, {})[int(env)] = obs[env].copy()
             self.observations[pos] = obs[:, -c:]
             self._previous_obs = obs.copy()
         else:
@@ -268,10 +260,58 @@ class SequenceReplayBuffer(ReplayBuffer):
         for env in np.flatnonzero(done & timeout):
             self.final_observations.setdefault(pos, {})[int(env)] = next_obs[env].copy()
         self._episode_age = np.where(done, 0, ages + 1)
+        self._stale = max(self._stale - 1, 0)
         self.pos += 1
         if self.pos == self.buffer_size:
             self.full = True
             self.pos = 0
+
+    def _check_frames(self, obs: np.ndarray, continuing: np.ndarray) -> None:
+        """Drop the frame sizes that ``obs`` (n_envs, C, H, W) rules out where it continues an
+        episode (``continuing``, (n_envs,) bool), and re-encode the storage if the one in use
+        goes."""
+        envs = np.flatnonzero(continuing)
+        if len(envs) == 0:
+            return
+        assert self._previous_obs is not None
+        previous = self._previous_obs
+        kept = tuple(
+            c
+            for c in self.frame_candidates
+            if all(np.array_equal(obs[env, :-c], previous[env, c:]) for env in envs)
+        )
+        if kept != self.frame_candidates:
+            self.frame_candidates = kept
+            if self.frame_channels not in kept:
+                self._reencode(kept[0] if kept else None)
+
+    def _reencode(self, frame_channels: int | None) -> None:
+        """Store the last ``frame_channels`` channels per transition from now on (None: full
+        observations), rebuilding what is stored exactly; called before the write at ``pos``."""
+        n, e = self.buffer_size, self.n_envs
+        channels = self.obs_shape[0]
+        c = channels if frame_channels is None else frame_channels
+        k = channels // c
+        stored = n if self.full else self.pos
+        if self.full:  # the oldest n_frames - 1 positions lost older frames: keep them unused
+            self._stale = max(self._stale, self.n_frames - 1)
+        observations = np.zeros((n, e, c, *self.obs_shape[1:]), dtype=self.observations.dtype)
+        start_stacks: dict[int, dict[int, np.ndarray]] = {}
+        row_bytes = e * int(np.prod(self.obs_shape)) * self.observations.itemsize
+        chunk = max(_REENCODE_CHUNK_BYTES // row_bytes, 1)
+        for lo in range(0, stored, chunk):
+            t = np.arange(lo, min(lo + chunk, stored))
+            env = np.tile(np.arange(e), len(t))
+            full = self._observations(np.repeat(t, e), env).reshape((len(t), e, *self.obs_shape))
+            observations[t] = full[:, :, -c:]
+            if k > 1:
+                for i, j in zip(*np.nonzero(self.age[t] == 0), strict=True):
+                    if not _repeats_last_frame(full[i, j], c):
+                        start_stacks.setdefault(int(t[i]), {})[int(j)] = full[i, j].copy()
+        self.observations, self.start_stacks = observations, start_stacks
+        self.dedup, self.frame_channels, self.n_frames = k > 1, c, k
+        if not self.dedup:
+            self.frame_candidates, self._previous_obs = (), None
 
     # ---- reading ---------------------------------------------------------------------------
     def _observations(self, t: np.ndarray, env: np.ndarray) -> np.ndarray:
@@ -297,7 +337,7 @@ class SequenceReplayBuffer(ReplayBuffer):
         """Number of valid window starts and the offset of the first one."""
         needed = max(self.horizon, self.bootstrap_steps)
         if self.full:
-            skip = self.n_frames - 1 if self.dedup else 0
+            skip = max(self.n_frames - 1, self._stale)
             return self.buffer_size - needed - skip, self.pos + skip
         return self.pos - needed, 0
 
@@ -305,10 +345,16 @@ class SequenceReplayBuffer(ReplayBuffer):
         """Whether enough steps are stored for at least one full window per env."""
         return self._valid_count()[0] > 0
 
-    def sample(self, batch_size: int, env: VecNormalize | None = None) -> SequenceSamples:
+    def sample(  # type: ignore[override]
+        self, batch_size: int, env: VecNormalize | None = None
+    ) -> SequenceSamples:
         """Uniformly sample ``batch_size`` windows (``env`` is not supported: pass None)."""
         if env is not None:
-            raise ValueError("SequenceReplayBuffer does not support VecNormalize")
+            raise ValueError(
+                "SequenceReplayBuffer does not support VecNormalize: sample(env=...) would "
+                "normalize the stored observations with statistics that differ from those the "
+                "planner saw; pass env=None (GCG refuses VecNormalize envs)"
+            )
         count, first = self._valid_count()
         if count <= 0:
             raise ValueError(
@@ -317,32 +363,7 @@ class SequenceReplayBuffer(ReplayBuffer):
             )
         t = (first + np.random.randint(0, count, size=batch_size)) % self.buffer_size
         env_index = np.random.randint(0, self.n_envs, size=batch_size)
-        if getattr(self, "collision_fraction", 0.0) > 0.0:  # buffers pickled before it: 0
-            self._draw_collision_windows(t, env_index, count, first)
         return self._get_samples(t, env_index)
-
-    def _draw_collision_windows(
-        self, t: np.ndarray, env: np.ndarray, count: int, first: int
-    ) -> None:
-        """Overwrite the first ``collision_fraction`` of the window starts ``t`` (B,) of envs
-        ``env`` (B,) in place with valid starts of windows that contain a stored collision."""
-        k = round(self.collision_fraction * len(t))
-        if k == 0:
-            return
-        crashes = np.flatnonzero(self.collisions)  # flat (position, env) indices
-        if len(crashes) == 0:
-            return
-        crash_t, crash_env = np.divmod(
-            crashes[np.random.randint(0, len(crashes), size=k)], self.n_envs
-        )
-        # A start 0..min(H - 1, age) steps before the collision: inside its episode.
-        reach = np.minimum(self.horizon - 1, self.age[crash_t, crash_env]) + 1
-        start = (
-            crash_t - np.floor(np.random.random(k) * reach).astype(np.int64)
-        ) % self.buffer_size
-        valid = (start - first) % self.buffer_size < count
-        t[:k] = np.where(valid, start, t[:k])
-        env[:k] = np.where(valid, crash_env, env[:k])
 
     def _random_actions(self, shape: tuple[int, ...]) -> np.ndarray:
         if isinstance(self.action_space, spaces.Discrete):
@@ -372,8 +393,8 @@ class SequenceReplayBuffer(ReplayBuffer):
         before_end = (np.cumsum(ends, axis=1) - ends) > 0
         rewards = np.where(before_end, 0.0, self.rewards[steps, e])
         # Observations keep their stored dtype (uint8 images); the rest become float32.
-        tensors = [th.as_tensor(self._observations(t, env), device=self.device)]
-        tensors += [
+        observations = th.as_tensor(self._observations(t, env), device=self.device)
+        floats = [
             self.to_torch(np.asarray(x, dtype=np.float32))
             for x in (actions, labels, masks, rewards)
         ]
@@ -383,7 +404,18 @@ class SequenceReplayBuffer(ReplayBuffer):
         weights = None
         if self.ensemble_size > 1:
             weights = self.to_torch(self.member_counts[t, env].astype(np.float32))
-        return SequenceSamples(*tensors, *boot, weights)  # type: ignore[arg-type]
+        return SequenceSamples(
+            observations=observations,
+            actions=floats[0],
+            labels=floats[1],
+            masks=floats[2],
+            rewards=floats[3],
+            bootstrap_observations=boot[0],
+            bootstrap_steps=boot[1],
+            bootstrap_valid=boot[2],
+            value_masks=boot[3],
+            member_weights=weights,
+        )
 
     def _bootstrap(
         self, t: np.ndarray, env: np.ndarray, steps: np.ndarray

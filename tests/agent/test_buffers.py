@@ -8,10 +8,18 @@ import pytest
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.env_util import make_vec_env
-from stable_baselines3.common.vec_env import VecTransposeImage
+from stable_baselines3.common.envs import FakeImageEnv
+from stable_baselines3.common.preprocessing import is_image_space_channels_first
+from stable_baselines3.common.vec_env import (
+    DummyVecEnv,
+    VecEnv,
+    VecFrameStack,
+    VecNormalize,
+    VecTransposeImage,
+)
 
 import gcg_envs  # noqa: F401
-from gcg_agent.buffers import SequenceReplayBuffer
+from gcg_agent.buffers import SequenceReplayBuffer, bootstrap_counts
 
 VECTOR = spaces.Box(-np.inf, np.inf, (2,), np.float32)
 ACTIONS = spaces.Box(-1.0, 1.0, (1,), np.float32)
@@ -194,22 +202,6 @@ def test_memory_of_a_million_image_transitions():
     print(f"10^6 transitions: {buffer.nbytes / 1e9:.2f} GB")
 
 
-def test_non_sliding_stacks_are_rejected():
-    space = spaces.Box(0, 255, (4, 6, 8), np.uint8)
-    buffer = SequenceReplayBuffer(50, space, ACTIONS, device="cpu", horizon=2)
-    rng = np.random.default_rng(0)
-    first = rng.integers(0, 255, (1, 4, 6, 8), dtype=np.uint8)
-    info = [{"collision": False}]
-    buffer.add(first, first, np.zeros((1, 1)), np.zeros(1), np.array([False]), info)
-    other = rng.integers(0, 255, (1, 4, 6, 8), dtype=np.uint8)
-    with pytest.raises(ValueError, match="slide by 1 channel"):
-        buffer.add(other, other, np.zeros((1, 1)), np.zeros(1), np.array([False]), info)
-    plain = SequenceReplayBuffer(50, space, ACTIONS, device="cpu", horizon=2, dedup_frames=False)
-    plain.add(first, first, np.zeros((1, 1)), np.zeros(1), np.array([False]), info)
-    plain.add(other, other, np.zeros((1, 1)), np.zeros(1), np.array([False]), info)
-    assert not plain.dedup
-
-
 def test_non_repeated_start_stack_is_kept():
     """An episode that starts with distinct frames (e.g. VecFrameStack's zero padding is a
     repeat, but a custom env may differ) is rebuilt exactly."""
@@ -242,53 +234,212 @@ def test_discrete_actions_and_devices():
     assert gym.spaces.Discrete(3).contains(int(s.actions[0, 2, 0].item()))
 
 
-def starts_of(batch) -> np.ndarray:
-    return batch.observations[:, 0].numpy().astype(int)  # observation t is [t, t]
+# ---- frame stacking, detected from the data ---------------------------------------------------
+INFO = [{"collision": False}]
 
 
-def test_collision_fraction_draws_windows_that_contain_a_collision():
-    buffer = SequenceReplayBuffer(
-        100, VECTOR, ACTIONS, device="cpu", horizon=6, collision_fraction=0.5
+def feed(buffer: SequenceReplayBuffer, observations: list[np.ndarray], ends=()) -> None:
+    """Add observations of one env (each (C, H, W)); the steps in ``ends`` end their episode."""
+    for i, o in enumerate(observations):
+        end = np.array([i in ends])
+        buffer.add(o[None], o[None], np.zeros((1, 1)), np.zeros(1), end, INFO)
+
+
+def assert_rebuilds(buffer: SequenceReplayBuffer, added: list[np.ndarray]) -> None:
+    """Every position a window or its bootstrap may read rebuilds the observation added there."""
+    n = buffer.buffer_size
+    count, first = buffer._valid_count()
+    needed = max(buffer.horizon, buffer.bootstrap_steps)
+    t = (first + np.arange(count + needed)) % n  # the valid starts, through the last write
+    rebuilt = buffer._observations(t, np.zeros(len(t), dtype=np.int64))
+    # Position p holds the latest added step i with i = p (mod n).
+    latest = {i % n: i for i in range(len(added))}
+    np.testing.assert_array_equal(rebuilt, np.stack([added[latest[int(p)]] for p in t]))
+
+
+def as_sb3_stores_it(venv: VecEnv) -> VecEnv:
+    """Channel-first, as SB3's off-policy algorithms wrap image envs before storing."""
+    return (
+        venv if is_image_space_channels_first(venv.observation_space) else VecTransposeImage(venv)
     )
-    # t = 0..2 end in a truncation; t = 3, 4 crash (age 1 at the collision); t = 5..44 plain.
-    fill(buffer, [[".", ".", "T"], [".", "C"], ["."] * 40])
-    crash, rest = set(), set()
-    for _ in range(100):
-        batch = buffer.sample(32)
-        starts = starts_of(batch)
-        # The first 16 windows contain the collision at t = 4: they start at 3 or 4, not in the
-        # previous episode (t = 0..2) although H - 1 = 5 steps before it would reach there.
-        assert set(starts[:16]) <= {3, 4}
-        assert (batch.labels[:16].sum(dim=1) > 0).all()
-        crash |= set(starts[:16])
-        rest |= set(starts[16:])
-    assert crash == {3, 4}
-    assert rest == set(range(39))  # the rest stay uniform over all valid starts
 
 
-def test_collision_windows_never_reach_the_write_pointer():
-    buffer = SequenceReplayBuffer(
-        100, VECTOR, ACTIONS, device="cpu", horizon=4, collision_fraction=1.0
+def stacks(frames: list[np.ndarray], k: int, starts=(0,)) -> list[np.ndarray]:
+    """VecFrameStack's observations of ``frames`` (each (c, H, W)): k frames, oldest first,
+    zero padded at each episode start in ``starts``."""
+    out, window = [], []
+    for i, f in enumerate(frames):
+        if i in starts:
+            window = [np.zeros_like(f)] * (k - 1)
+        window = [*window[-(k - 1) :], f]
+        out.append(np.concatenate(window))
+    return out
+
+
+def test_single_camera_images_are_stored_whole():
+    """SB3's FakeImageEnv: one RGB image per step, no stacking. From the second step on the
+    buffer stores full observations; nothing raises and the first step is kept exactly."""
+    rng = np.random.default_rng(0)
+    space = spaces.Box(0, 255, (3, 6, 8), np.uint8)
+    buffer = SequenceReplayBuffer(50, space, ACTIONS, device="cpu", horizon=2)
+    assert buffer.dedup and buffer.observations.shape == (50, 1, 1, 6, 8)  # c = 1 until ruled out
+    added = list(rng.integers(0, 256, (20, 3, 6, 8), dtype=np.uint8))
+    feed(buffer, added, ends={9})
+    assert not buffer.dedup and buffer.observations.shape == (50, 1, 3, 6, 8)
+    assert buffer.frame_candidates == ()
+    assert_rebuilds(buffer, added)
+
+
+@pytest.mark.parametrize("channel_first", [True, False])
+@pytest.mark.parametrize("n_channels", [1, 3, 4])
+def test_fake_image_env_observations_are_stored_exactly(n_channels, channel_first):
+    venv = as_sb3_stores_it(
+        DummyVecEnv(
+            [
+                lambda: FakeImageEnv(
+                    screen_height=16,
+                    screen_width=20,
+                    n_channels=n_channels,
+                    channel_first=channel_first,
+                )
+            ]
+        )
     )
-    fill(buffer, [["."] * 10 + ["c", ".", "."]])  # a lifelong collision at t = 10, 13 steps
-    starts = np.concatenate([starts_of(buffer.sample(32)) for _ in range(50)])
-    # Windows of the collision start at 7..10; valid starts are 0..8 (13 - 4 - 1). Draws that
-    # would start at 9 or 10 are drawn uniformly instead.
-    assert starts.max() <= 8
-    assert {7, 8} <= set(starts)
-    assert np.mean((starts == 7) | (starts == 8)) > 0.5
+    buffer = SequenceReplayBuffer(30, venv.observation_space, ACTIONS, device="cpu", horizon=2)
+    obs, added = venv.reset(), []
+    for _ in range(45):  # episodes of 10 steps; the buffer wraps
+        next_obs, _, done, infos = venv.step(np.array([0]))
+        infos = [{**info, "collision": False} for info in infos]
+        buffer.add(obs, next_obs, np.zeros((1, 1)), np.zeros(1), done, infos)
+        added.append(obs[0])
+        obs = next_obs
+    assert buffer.observations.shape == (30, 1, n_channels, 16, 20)
+    assert_rebuilds(buffer, added)
 
 
-def test_collision_fraction_without_collisions_samples_uniformly():
-    buffer = SequenceReplayBuffer(
-        100, VECTOR, ACTIONS, device="cpu", horizon=4, collision_fraction=1.0
-    )
-    fill(buffer, [["."] * 20])
-    starts = np.concatenate([starts_of(buffer.sample(32)) for _ in range(20)])
-    assert set(starts) == set(range(16))
+@pytest.mark.parametrize("frame_channels", [1, 3])
+def test_vec_frame_stack_stores_each_frame_once(frame_channels):
+    """VecFrameStack(n_stack=4) over grayscale or RGB frames: c detected, frames stored once."""
+    env = lambda: FakeImageEnv(screen_height=16, screen_width=20, n_channels=frame_channels)  # noqa: E731
+    venv = as_sb3_stores_it(VecFrameStack(DummyVecEnv([env]), n_stack=4))
+    assert venv.observation_space.shape == (4 * frame_channels, 16, 20)
+    buffer = SequenceReplayBuffer(30, venv.observation_space, ACTIONS, device="cpu", horizon=3)
+    obs, added = venv.reset(), []
+    for _ in range(45):
+        next_obs, _, done, infos = venv.step(np.array([0]))
+        infos = [{**info, "collision": False} for info in infos]
+        buffer.add(obs, next_obs, np.zeros((1, 1)), np.zeros(1), done, infos)
+        added.append(obs[0])
+        obs = next_obs
+    assert buffer.dedup and buffer.frame_channels == frame_channels
+    assert buffer.observations.shape == (30, 1, frame_channels, 16, 20)
+    assert_rebuilds(buffer, added)
 
 
-@pytest.mark.parametrize("fraction", [-0.1, 1.5, float("nan"), True, "0.5", None])
-def test_bad_collision_fraction_is_a_clear_error(fraction):
-    with pytest.raises(ValueError, match=r"collision_fraction = .* must be a number in \[0, 1\]"):
-        SequenceReplayBuffer(100, VECTOR, ACTIONS, device="cpu", collision_fraction=fraction)
+def test_ambiguous_first_frames_re_encode_to_the_true_frame_size():
+    """RGB stacks whose first frames are black slide by 1 channel as well as by 3: the buffer
+    starts with c = 1, and re-encodes to c = 3 when a coloured frame rules 1 out."""
+    rng = np.random.default_rng(1)
+    frames = [np.zeros((3, 4, 5), np.uint8)] * 4
+    frames += list(rng.integers(0, 256, (30, 3, 4, 5), dtype=np.uint8))
+    added = stacks(frames, 4, starts=(0, 20))
+    buffer = SequenceReplayBuffer(100, spaces.Box(0, 255, (12, 4, 5), np.uint8), ACTIONS, "cpu")
+    feed(buffer, added[:4])
+    assert buffer.frame_channels == 1 and buffer.frame_candidates == (1, 2, 3, 4, 6)
+    feed(buffer, added[4:], ends={15})  # step 19 ends the episode; step 20 starts one
+    assert buffer.frame_channels == 3 and buffer.frame_candidates == (3,)
+    assert buffer.observations.shape == (100, 1, 3, 4, 5)
+    buffer.horizon = 1
+    assert_rebuilds(buffer, added)
+
+
+def test_stack_that_stops_sliding_after_the_buffer_wrapped():
+    """A stack that slides for 40 steps, then an observation that does not continue it: the
+    wrapped buffer is re-encoded as full observations, the positions whose older frames were
+    overwritten are never sampled, and everything sampled is what was added."""
+    rng = np.random.default_rng(2)
+    sliding = stacks(list(rng.integers(0, 256, (40, 1, 3, 4), dtype=np.uint8)), 4)
+    jumps = list(rng.integers(0, 256, (6, 4, 3, 4), dtype=np.uint8))
+    space = spaces.Box(0, 255, (4, 3, 4), np.uint8)
+    buffer = SequenceReplayBuffer(25, space, ACTIONS, device="cpu", horizon=2, bootstrap_steps=2)
+    feed(buffer, sliding)
+    assert buffer.full and buffer.dedup
+    for i, jump in enumerate(jumps):
+        feed(buffer, [jump])
+        assert not buffer.dedup and buffer.observations.shape == (25, 1, 4, 3, 4)
+        # 3 positions lost frames at the re-encoding; each write overwrites one of them.
+        assert buffer._valid_count() == (25 - 2 - max(2 - i, 0), buffer.pos + max(2 - i, 0))
+        assert_rebuilds(buffer, sliding + jumps[: i + 1])
+    allowed = (sliding + jumps)[21:44]  # valid starts: positions 21.., steps 21..43
+    for start in buffer.sample(64).observations.numpy():
+        assert any(np.array_equal(start, o) for o in allowed)
+
+
+def test_two_envs_keep_frames_while_both_slide():
+    """A frame size survives only if every env's observation continues its stack."""
+    rng = np.random.default_rng(3)
+    space = spaces.Box(0, 255, (2, 3, 4), np.uint8)
+    buffer = SequenceReplayBuffer(40, space, ACTIONS, device="cpu", n_envs=2, horizon=2)
+    a = stacks(list(rng.integers(0, 256, (12, 1, 3, 4), dtype=np.uint8)), 2)
+    b = stacks(list(rng.integers(0, 256, (12, 1, 3, 4), dtype=np.uint8)), 2, starts=(0, 5))
+    b[8] = rng.integers(0, 256, (2, 3, 4), dtype=np.uint8)  # env 1 stops sliding at step 8
+    for i in range(12):
+        obs = np.stack([a[i], b[i]])
+        buffer.add(obs, obs, np.zeros((2, 1)), np.zeros(2), np.array([False, i == 4]), INFO * 2)
+        assert buffer.dedup == (i < 8)
+    t = np.arange(12)
+    for env, added in enumerate((a, b)):
+        rebuilt = buffer._observations(t, np.full(12, env))
+        np.testing.assert_array_equal(rebuilt, np.stack(added))
+
+
+def test_re_encoding_a_wrapped_buffer_of_two_envs():
+    """Env 0 slides by 1 and by 2 channels until step 8 rules 1 out; env 1 starts an episode at
+    every step, stored as start stacks (not a frame repeated). The wrapped buffer re-encodes to
+    2-channel frames with both envs' data intact, and the start stack that step 8 overwrote
+    (step 2's, env 1) does not outlive it."""
+    space = spaces.Box(0, 255, (4, 1, 1), np.uint8)
+    buffer = SequenceReplayBuffer(12, space, ACTIONS, device="cpu", n_envs=2, horizon=1)
+
+    def stack(*channels: int) -> np.ndarray:
+        return np.array(channels, np.uint8).reshape((4, 1, 1))
+
+    env0 = [stack(0, 0, 0, 0)] * 8 + [stack(0, 0, 7, 7), stack(7, 7, 8, 8), stack(8, 8, 9, 9)]
+    env0 += [stack(9, 9, 10, 10), stack(10, 10, 11, 11)]
+    env1 = [stack(100 + i, 1, 1, 1) for i in range(8)] + [stack(i, i, i, i) for i in range(5)]
+    for a, b in zip(env0, env1, strict=True):
+        obs = np.stack([a, b])
+        buffer.add(obs, obs, np.zeros((2, 1)), np.zeros(2), np.array([False, True]), INFO * 2)
+    assert buffer.frame_channels == 2 and buffer.frame_candidates == (2,)
+    t = np.arange(6)  # positions 0..5 hold steps 12, 7, 8, .., 11
+    for env, added in enumerate((env0, env1)):
+        rebuilt = buffer._observations(t, np.full(6, env))
+        expected = np.stack([added[12], *added[7:12]])
+        # Env 0's step 7 (position 1) lost its older frame to step 12; env 1 starts there.
+        keep = t != 1 if env == 0 else t >= 0
+        np.testing.assert_array_equal(rebuilt[keep], expected[keep])
+
+
+def test_dedup_frames_false_stores_full_stacks():
+    space = VecTransposeImage(make_vec_env("GCGHallway-v0", n_envs=1)).observation_space
+    buffer = SequenceReplayBuffer(50, space, ACTIONS, device="cpu", dedup_frames=False)
+    assert not buffer.dedup and buffer.observations.shape == (50, 1, 4, 36, 64)
+
+
+def test_vector_observations_are_not_frames():
+    buffer = make()
+    assert not buffer.dedup and buffer.observations.shape == (100, 1, 2)
+
+
+def test_sampling_with_vec_normalize_is_a_clear_error():
+    buffer = make()
+    fill(buffer, [["."] * 10])
+    venv = VecNormalize(make_vec_env("Pendulum-v1", n_envs=1))
+    with pytest.raises(ValueError, match="does not support VecNormalize"):
+        buffer.sample(4, env=venv)
+
+
+def test_bootstrap_counts_are_poisson_one():
+    counts = bootstrap_counts(np.random.default_rng(0), (100_000,), 3)
+    assert counts.shape == (100_000, 3) and counts.dtype == np.uint8
+    assert abs(counts.mean() - 1) < 0.02 and abs(np.mean(counts == 0) - np.exp(-1)) < 0.01
