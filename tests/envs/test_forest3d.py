@@ -17,6 +17,7 @@ from tests.envs.test_hallway3d import (  # noqa: F401
     check_envs_without_warnings,
     learn_a_little,
     one_torch_thread,
+    rollout,
     soak,
 )
 
@@ -116,23 +117,12 @@ def test_flying_into_the_fence_sets_the_collision_flag():
 
 
 def test_same_seed_same_observations_even_after_a_collision():
-    def rollout(env, seed, steps=200):
-        obs, _ = env.reset(seed=seed)
-        rng = np.random.default_rng(seed)
-        frames = [obs]
-        for _ in range(steps):
-            obs, _, terminated, truncated, _ = env.step(rng.uniform(-1, 1, 2).astype(np.float32))
-            frames.append(obs)
-            if terminated or truncated:
-                frames.append(env.reset()[0])
-        return np.stack(frames)
-
-    fresh = rollout(make(), 3)
+    fresh = rollout(make(), 3, 200)
     used = make()
     used.reset(seed=4)
     while not used.step(STRAIGHT)[2]:  # end the last episode in a collision
         pass
-    np.testing.assert_array_equal(fresh, rollout(used, 3))
+    np.testing.assert_array_equal(fresh, rollout(used, 3, 200))
 
 
 @pytest.mark.parametrize(

@@ -41,12 +41,14 @@ def in_corridor(position: tuple[float, float]) -> bool:
 
 
 def rollout(env: gym.Env, seed: int, steps: int) -> np.ndarray:
-    """Observations of ``steps`` seeded random steps, resetting as episodes end."""
+    """Observations of ``steps`` seeded random steps (a continuous action space), resetting as
+    episodes end."""
     obs, _ = env.reset(seed=seed)
     rng = np.random.default_rng(seed)
     frames = [obs]
     for _ in range(steps):
-        obs, _, terminated, truncated, _ = env.step(rng.uniform(-1, 1, 1).astype(np.float32))
+        action = rng.uniform(-1, 1, env.action_space.shape).astype(np.float32)
+        obs, _, terminated, truncated, _ = env.step(action)
         frames.append(obs)
         if terminated or truncated:
             frames.append(env.reset()[0])
@@ -258,10 +260,19 @@ def test_import_needs_no_pybullet_and_make_says_what_is_missing():
         "    print(error)\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
-    assert "pip install pybullet" in out.stdout
+    assert 'pip install "gcg-nav[3d]"' in out.stdout  # the extra that installs pybullet
     code = "import sys, gcg_envs; print('pybullet' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
+
+
+@pytest.mark.parametrize("env_id", sorted(gcg_envs.ENV_IDS_3D))
+def test_3d_envs_without_pybullet_raise_an_import_error_naming_the_extra(env_id, monkeypatch):
+    monkeypatch.setitem(sys.modules, "pybullet", None)  # import pybullet raises ImportError
+    for name in ("gcg_envs.world3d", "gcg_envs.hallway3d", "gcg_envs.forest3d"):
+        monkeypatch.delitem(sys.modules, name, raising=False)  # imported afresh by make()
+    with pytest.raises(ImportError, match=r'need pybullet.*pip install "gcg-nav\[3d\]"'):
+        gym.make(env_id)
 
 
 def rss_mb() -> float:

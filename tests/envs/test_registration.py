@@ -96,30 +96,6 @@ def test_import_does_not_import_torch_or_sb3():
     assert out.strip() == "[]"
 
 
-def test_import_and_the_2d_envs_need_no_pybullet():
-    """pybullet is the 3d extra: without it gcg_envs imports and the 2D envs run."""
-    out = _run(
-        "import sys\n"
-        "sys.modules['pybullet'] = None  # as if not installed: import pybullet raises\n"
-        "import gymnasium as gym, gcg_envs\n"
-        "env = gym.make('GCGHallway-v0'); env.reset(seed=0); env.step(env.action_space.sample())\n"
-        "try:\n"
-        "    gym.make('GCGHallway3D-v0')\n"
-        "except ImportError as error:\n"
-        "    print(error)\n"
-    )
-    assert 'pip install "gcg-nav[3d]"' in out
-
-
-@pytest.mark.parametrize("env_id", sorted(gcg_envs.ENV_IDS_3D))
-def test_3d_envs_without_pybullet_raise_an_import_error_naming_the_extra(env_id, monkeypatch):
-    monkeypatch.setitem(sys.modules, "pybullet", None)  # import pybullet raises ImportError
-    for name in ("gcg_envs.world3d", "gcg_envs.hallway3d", "gcg_envs.forest3d"):
-        monkeypatch.delitem(sys.modules, name, raising=False)  # imported afresh by make()
-    with pytest.raises(ImportError, match=r'need pybullet.*pip install "gcg-nav\[3d\]"'):
-        gym.make(env_id)
-
-
 def test_same_seed_same_observations_across_processes():
     code = (
         "import hashlib, numpy as np, gymnasium as gym, gcg_envs\n"
