@@ -68,7 +68,7 @@ def tables() -> dict[Path, str]:
 def write_pictures(seed: int = 3, steps: int = 12) -> None:
     """Top-down view and camera frames of GCGHallway-v0 after a few straight steps."""
     import gymnasium as gym
-    import pygame
+    from make_env3d_images import frames_strip, save_png  # this folder's picture helpers
 
     import gcg_envs  # noqa: F401
 
@@ -82,15 +82,8 @@ def write_pictures(seed: int = 3, steps: int = 12) -> None:
     env.close()
     out = ROOT / "docs" / "img"
     out.mkdir(parents=True, exist_ok=True)
-    # Frames side by side, oldest first, 4x enlarged, separated by a 4 px white gap.
-    frames = [np.kron(obs[..., k], np.ones((4, 4), np.uint8)) for k in range(obs.shape[-1])]
-    gap = np.full((frames[0].shape[0], 4), 255, np.uint8)
-    strip = np.concatenate([x for f in frames for x in (f, gap)][:-1], axis=1)
-    for name, image in (("hallway_topdown.png", top), ("hallway_camera.png", strip)):
-        rgb = image if image.ndim == 3 else np.repeat(image[..., None], 3, axis=2)
-        surface = pygame.surfarray.make_surface(np.ascontiguousarray(rgb.transpose(1, 0, 2)))
-        pygame.image.save(surface, str(out / name))
-        print(f"wrote {out / name}")
+    save_png(top, out / "hallway_topdown.png")
+    save_png(frames_strip(obs), out / "hallway_camera.png")  # oldest first, 4x, 4 px gaps
 
 
 def main(argv: list[str] | None = None) -> int:
