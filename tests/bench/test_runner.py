@@ -10,6 +10,7 @@ import pytest
 import torch as th
 
 from gcg_bench.cli import main
+from gcg_bench.hyperparams import algo_kwargs
 from gcg_bench.registry import make_env
 from gcg_bench.results import load_results, result_path
 from gcg_bench.runner import RunTask, _Recorder
@@ -46,8 +47,9 @@ def test_evaluation_runs_the_episodes_side_by_side_and_leaves_the_random_streams
     task = _task(tmp_path, eval_episodes=3, eval_max_steps=40)
     recorder = _Recorder(task, _state(), None)
     env = make_env("GCGHallway-v0")
-    model = GCG("CnnPolicy", env, num_samples=8, buffer_size=200, seed=0, device="cpu")
-    model.learn(60)  # random steps: some data for the checkpoint's buffer
+    tiny = {"num_samples": 8, "buffer_size": 200, "learning_starts": 30}  # else as of record
+    model = GCG(env=env, seed=0, device="cpu", **algo_kwargs("gcg", "GCGHallway-v0", tiny))
+    model.learn(60)  # trains: the evaluation plans with the running average of the weights
     random.seed(1)
     np.random.seed(1)
     th.manual_seed(1)
