@@ -230,14 +230,14 @@ class SequenceReplayBuffer(ReplayBuffer):
         labels = self._labels(infos)
         pos, ages = self.pos, self._episode_age
         if self.dedup:  # first: a re-encoding rebuilds the sparse stacks too
-            self._check_frames(obs, ages > 0)
+            self._check_frames(obs, ages)
         self.final_observations.pop(pos, None)
         self.start_stacks.pop(pos, None)
         if self.dedup:  # still: the check may have switched to full observations
             c = self.frame_channels
-            for env in np.flatnonzero(ages == 0):
-                if not _repeats_last_frame(obs[env], c):
-                    self.start_stacks.setdefault(pos, {})[int(env)] = obs[env].copy()
+            for i in range(self.n_envs):
+                if ages[i] == 0 and not _repeats_last_frame(obs[i], c):
+                    self.start_stacks.setdefault(pos, {})[i] = obs[i].copy()
             self.observations[pos] = obs[:, -c:]
             self._previous_obs = obs.copy()
         else:
@@ -266,12 +266,11 @@ class SequenceReplayBuffer(ReplayBuffer):
             self.full = True
             self.pos = 0
 
-    def _check_frames(self, obs: np.ndarray, continuing: np.ndarray) -> None:
+    def _check_frames(self, obs: np.ndarray, ages: np.ndarray) -> None:
         """Drop the frame sizes that ``obs`` (n_envs, C, H, W) rules out where it continues an
-        episode (``continuing``, (n_envs,) bool), and re-encode the storage if the one in use
-        goes."""
-        envs = np.flatnonzero(continuing)
-        if len(envs) == 0:
+        episode (``ages`` (n_envs,) above 0), and re-encode the storage if the one in use goes."""
+        envs = [env for env in range(self.n_envs) if ages[env] > 0]
+        if not envs:
             return
         assert self._previous_obs is not None
         previous = self._previous_obs

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import pickle
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -418,6 +420,21 @@ def test_re_encoding_a_wrapped_buffer_of_two_envs():
         # Env 0's step 7 (position 1) lost its older frame to step 12; env 1 starts there.
         keep = t != 1 if env == 0 else t >= 0
         np.testing.assert_array_equal(rebuilt[keep], expected[keep])
+
+
+def test_detection_goes_on_after_a_pickle_round_trip():
+    """save_replay_buffer pickles the buffer mid-detection; the loaded one goes on detecting."""
+    rng = np.random.default_rng(4)
+    frames = [np.zeros((3, 4, 5), np.uint8)] * 3
+    added = stacks(frames + list(rng.integers(0, 256, (10, 3, 4, 5), dtype=np.uint8)), 2)
+    buffer = SequenceReplayBuffer(50, spaces.Box(0, 255, (6, 4, 5), np.uint8), ACTIONS, "cpu")
+    feed(buffer, added[:3])
+    assert buffer.frame_channels == 1 and buffer.frame_candidates == (1, 2, 3)
+    loaded = pickle.loads(pickle.dumps(buffer))
+    feed(loaded, added[3:])
+    assert loaded.frame_channels == 3 and loaded.observations.shape == (50, 1, 3, 4, 5)
+    loaded.horizon = 1
+    assert_rebuilds(loaded, added)
 
 
 def test_dedup_frames_false_stores_full_stacks():
