@@ -1,12 +1,8 @@
-"""The generalized computation graph and the GCG policy that plans with it.
+"""The GCG policy: the computation graph, its optimizer and a model-predictive planner.
 
-``GCGModel`` is ``G(o_t, a_t .. a_{t+H-1}) -> (y_hat, b_hat)``, each (B, H): an observation
-encoder (SB3 features extractor, then an MLP) gives the initial state of an LSTM that runs over
-the embedded future actions; per-step heads read the LSTM output. ``y_hat`` is a collision logit
-(collision presets) and ``b_hat`` a value (value presets). One module serves every preset.
-
-``GCGPolicy`` owns the model (and a target copy for bootstrapped presets), the optimizer and a
-planner; ``predict`` plans K action sequences and returns the first action of the best (MPC).
+``GCGPolicy.predict`` samples K action sequences, scores them with the model and the planning
+objective, and returns the first action of the best (MPC). ``CnnPolicy`` (images, NatureCNN)
+and ``MlpPolicy`` (vectors) are the SB3 aliases.
 """
 
 from __future__ import annotations
@@ -22,178 +18,28 @@ from stable_baselines3.common.torch_layers import (
     BaseFeaturesExtractor,
     FlattenExtractor,
     NatureCNN,
-    create_mlp,
 )
 from stable_baselines3.common.type_aliases import PyTorchObs, Schedule
 from torch import nn
 
-from gcg_agent.encoders import ConvEncoder
-from gcg_agent.lstm_step import fused_lstm_weights, lstm_step
+from gcg_agent.model import GCGModel, GCGNetwork, State
+from gcg_agent.objective import Objective, SpeedCost, risk_estimates
 from gcg_agent.planners import Planner, make_planner
-from gcg_agent.uncertainty import GCGEnsemble, SpeedCost, risk_estimates
 
-__all__ = ["OBJECTIVES", "PLANNING_DTYPES", "CnnPolicy", "GCGModel", "GCGPolicy", "MlpPolicy"]
+__all__ = ["PLANNING_DTYPES", "CnnPolicy", "GCGPolicy", "MlpPolicy"]
 
 _TORCH_VERSION = tuple(int(part) for part in th.__version__.split(".")[:2])
-
-#: Planning objectives: what a sequence's score is made of.
-OBJECTIVES = ("collision", "value", "hybrid")
 
 #: Precisions the planner may score its K sequences in (see ``GCGPolicy``'s ``planning_dtype``).
 PLANNING_DTYPES = ("float32", "bfloat16")
 
 
-class GCGModel(nn.Module):
-    """``G(obs, actions[H]) -> (y_hat[H], b_hat[H])``.
-
-    :param features_extractor: SB3 features extractor of the (preprocessed) observation.
-    :param action_space: ``Box`` (actions in [-1, 1]) or ``Discrete`` (one-hot inputs).
-    :param obs_net_arch: hidden sizes of the MLP after the features extractor.
-    :param action_net_arch: hidden sizes of the per-step action embedding.
-    :param rnn_units: LSTM hidden size; its initial (h, c) comes from the observation encoding.
-    :param head_net_arch: hidden sizes of the y-hat and b-hat heads.
-    :param activation_fn: activation between layers.
-    :param dropout: drop probability before the last layer of the y-hat head (0: none).
-    """
-
-    def __init__(
-        self,
-        features_extractor: BaseFeaturesExtractor,
-        action_space: spaces.Space,
-        obs_net_arch: list[int],
-        action_net_arch: list[int],
-        rnn_units: int = 64,
-        head_net_arch: list[int] | None = None,
-        activation_fn: type[nn.Module] = nn.ReLU,
-        dropout: float = 0.0,
-    ) -> None:
-        super().__init__()
-        head_net_arch = [32] if head_net_arch is None else head_net_arch
-        self.features_extractor = features_extractor
-        # Convolutions train about 25% faster on CPU with channels-last weights and inputs.
-        self.channels_last = any(isinstance(m, nn.Conv2d) for m in features_extractor.modules())
-        if self.channels_last:
-            features_extractor.to(memory_format=th.channels_last)
-        self.n_actions = int(action_space.n) if isinstance(action_space, spaces.Discrete) else 0
-        action_in = self.n_actions or int(np.prod(action_space.shape))
-        obs_layers = create_mlp(features_extractor.features_dim, -1, obs_net_arch, activation_fn)
-        self.obs_net = nn.Sequential(*obs_layers)
-        obs_out = obs_net_arch[-1] if obs_net_arch else features_extractor.features_dim
-        self.initial_state = nn.Linear(obs_out, 2 * rnn_units)
-        self.action_net = nn.Sequential(*create_mlp(action_in, -1, action_net_arch, activation_fn))
-        action_out = action_net_arch[-1] if action_net_arch else action_in
-        self.rnn = nn.LSTM(action_out, rnn_units, batch_first=True)
-        y_layers = create_mlp(rnn_units, 1, head_net_arch, activation_fn)
-        if dropout:
-            y_layers.insert(len(y_layers) - 1, nn.Dropout(dropout))
-        self.y_head = nn.Sequential(*y_layers)
-        self.b_head = nn.Sequential(*create_mlp(rnn_units, 1, head_net_arch, activation_fn))
-        self.rnn_units = rnn_units
-        #: :meth:`rollout` scores up to this many sequences with ``nn.LSTM``'s fused kernel and
-        #: more with its chunked cell loop. On a 2-core CPU, plans with the kernel take
-        #: 0.68-0.87x the loop's time at 128-512 rows, 0.79-0.96x at 768, 0.92-0.97x at 1024
-        #: and 1.24x at 4096 (``python -m benchmarks.rollout_paths``; ``docs/benchmarks.md``).
-        self.fused_rows = 512
-
-    def action_inputs(self, actions: th.Tensor) -> th.Tensor:
-        """The action embedding's inputs for actions (..., A) in the model's action format:
-        one-hot vectors (..., n) for Discrete actions (stored as their index), else unchanged."""
-        if not self.n_actions:
-            return actions
-        return nn.functional.one_hot(actions[..., 0].long(), self.n_actions).float()
-
-    def encode(self, features: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
-        """Initial LSTM state (h0, c0), each (B, rnn_units), from extracted features (B, F)."""
-        h0, c0 = self.initial_state(self.obs_net(features)).chunk(2, dim=-1)
-        return th.tanh(h0).contiguous(), c0.contiguous()
-
-    @th.no_grad()
-    def rollout(
-        self,
-        h0: th.Tensor,
-        c0: th.Tensor,
-        actions: th.Tensor,
-        values: bool = True,
-        chunk: int = 1024,
-        fused_rows: int | None = None,
-    ) -> tuple[th.Tensor, th.Tensor | None]:
-        """Inference-only :meth:`unroll` for planning, equal to it up to float rounding.
-
-        Faster for thousands of sequences: it works through ``chunk`` sequences at a time so
-        that the gates stay in cache, folds the input and recurrent matmuls of each step into
-        one, and evaluates the heads once over every step. Up to ``fused_rows`` sequences
-        (default: :attr:`fused_rows`) go through ``nn.LSTM``'s fused kernel in one call
-        instead, which is faster for so few. ``h0``/``c0`` may be (1, U), shared by every
-        sequence (one observation), or (N, U). Skips b-hat when ``values`` is False.
-        """
-        rnn, units = self.rnn, self.rnn_units
-        n, horizon = actions.shape[:2]
-        if n <= (self.fused_rows if fused_rows is None else fused_rows):
-            out = self._lstm_outputs(h0.expand(n, units), c0.expand(n, units), actions)
-            return self.y_head(out)[..., 0], self.b_head(out)[..., 0] if values else None
-        actions = self.action_inputs(actions)
-        weight, bias = fused_lstm_weights(rnn)  # one matmul of [x_t, h] per step
-        width = rnn.input_size
-        y_hat = th.empty((n, horizon), device=actions.device)
-        b_hat = th.empty((n, horizon), device=actions.device) if values else None
-        shared = h0.shape[0] == 1
-        for start in range(0, n, chunk):
-            stop = min(start + chunk, n)
-            rows = stop - start
-            steps = actions[start:stop].transpose(0, 1).reshape(horizon * rows, -1)
-            embedded = self.action_net(steps).view(horizon, rows, width)  # time-major
-            hidden = th.empty((horizon, rows, units), device=actions.device)
-            state = th.empty((rows, width + units), device=actions.device)
-            state[:, width:] = h0 if shared else h0[start:stop]
-            c = c0.expand(rows, units) if shared else c0[start:stop]
-            for t in range(horizon):
-                state[:, :width] = embedded[t]
-                h, c = lstm_step(th.addmm(bias, state, weight), c, out=hidden[t])
-                state[:, width:] = h
-            # The heads once over all steps: one matmul per layer instead of one per step.
-            flat = hidden.view(horizon * rows, units)
-            y_hat[start:stop] = self.y_head(flat).view(horizon, rows).t()
-            if b_hat is not None:
-                b_hat[start:stop] = self.b_head(flat).view(horizon, rows).t()
-        return y_hat, b_hat
-
-    @th.no_grad()
-    def rollout_time_major(
-        self, h0: th.Tensor, c0: th.Tensor, actions: th.Tensor, values: bool = True
-    ) -> tuple[th.Tensor, th.Tensor | None]:
-        """:meth:`rollout` through ``nn.LSTM``'s fused kernel in time-major order, for every
-        sequence: the embedding, the kernel and the heads work on (H, N, ...) tensors, which
-        saves the two transposes of ``batch_first`` (0.92x the time of the batch-first kernel
-        in bfloat16 at K = 4096). The planner's path under ``planning_dtype="bfloat16"``.
-        ``h0``/``c0`` (1, U) or (N, U); y_hat and b_hat (N, H), b_hat None unless ``values``.
-        """
-        rnn, units = self.rnn, self.rnn_units
-        n, horizon = actions.shape[:2]
-        steps = self.action_inputs(actions).transpose(0, 1).reshape(horizon * n, -1)
-        embedded = self.action_net(steps).view(horizon, n, -1)
-        state = (h0.expand(n, units)[None], c0.expand(n, units)[None])
-        weights = [rnn.weight_ih_l0, rnn.weight_hh_l0, rnn.bias_ih_l0, rnn.bias_hh_l0]
-        out = th.lstm(embedded, state, weights, True, 1, 0.0, False, False, False)[0]
-        flat = out.view(horizon * n, units)
-        y_hat = self.y_head(flat).view(horizon, n).t()
-        return y_hat, self.b_head(flat).view(horizon, n).t() if values else None
-
-    def unroll(
-        self, h0: th.Tensor, c0: th.Tensor, actions: th.Tensor
-    ) -> tuple[th.Tensor, th.Tensor]:
-        """Run the LSTM from (h0, c0) (N, U) over ``actions`` (N, H, A): y_hat, b_hat (N, H)."""
-        out = self._lstm_outputs(h0, c0, actions)
-        return self.y_head(out)[..., 0], self.b_head(out)[..., 0]
-
-    def _lstm_outputs(self, h0: th.Tensor, c0: th.Tensor, actions: th.Tensor) -> th.Tensor:
-        """``nn.LSTM``'s outputs (N, H, U) from (h0, c0) (N, U) over ``actions`` (N, H, A)."""
-        embedded = self.action_net(self.action_inputs(actions))
-        out, _ = self.rnn(embedded, (h0[None].contiguous(), c0[None].contiguous()))
-        return out
-
-
 class GCGPolicy(BasePolicy):
     """GCG policy: the computation graph, its optimizer and an MPC planner.
+
+    :class:`~gcg_agent.GCG` sets the planning and uncertainty arguments from its own (its
+    docstring gives their meaning and paper values); the architecture is set through
+    ``policy_kwargs``.
 
     :param observation_space: observation space (images channel-first, as SB3 passes them).
     :param action_space: ``Box`` or ``Discrete``.
@@ -201,49 +47,37 @@ class GCGPolicy(BasePolicy):
     :param horizon: H, actions per sequence.
     :param num_samples: K, sequences the planner scores per observation.
     :param planner: ``"random_shooting"`` or ``"cem"``.
-    :param planner_kwargs: extra planner settings (random shooting: hold; CEM: iterations,
-        elites, init_std, smoothing).
-    :param objective: ``"collision"`` (minus the summed collision probability), ``"value"``
-        (b-hat after H actions) or ``"hybrid"`` (both, b-hat weighted by ``value_weight``).
+    :param planner_kwargs: the planner's settings (random shooting: ``hold``; CEM:
+        ``iterations``, ``elites``, ``init_std``, ``smoothing``).
+    :param objective: ``"collision"``, ``"value"`` or ``"hybrid"``
+        (:class:`~gcg_agent.objective.Objective`).
     :param value_weight: weight of b-hat in the ``hybrid`` objective.
-    :param speed_weight: reward per unit of normalised speed command (second action entry),
-        summed over the sequence, added to the objective (0: off).
     :param use_target: also build a target copy of the model (bootstrapped presets).
-    :param use_average: also keep ``model_average``, a running (Polyak) average of the model's
-        weights that the algorithm updates after each gradient step; deterministic plans score
-        with it, stochastic (exploration) plans with the online model.
-    :param net_arch: hidden sizes of the MLP after the features extractor (default: [128] after
-        the 256 units of NatureCNN or :class:`~gcg_agent.encoders.ConvEncoder`, as the paper's
-        FC 256 + FC 128; [256, 128] for vector inputs).
+    :param use_average: also keep ``model_average``, a running average of the model's weights
+        that deterministic plans score with (the algorithm updates it).
+    :param net_arch: hidden sizes of the MLP after the features extractor (default: [128]
+        after NatureCNN's 256 features, the paper's FC 256 + FC 128; [256, 128] otherwise).
     :param action_net_arch: hidden sizes of the action embedding (default [16, 16]).
     :param rnn_units: LSTM size (default 64, as the paper).
     :param head_net_arch: hidden sizes of the per-step heads (default [32]).
     :param activation_fn: activation function.
-    :param features_extractor_class: SB3 features extractor (NatureCNN: conv 32/64/64, kernels
-        8/4/3, strides 4/2/1, then FC).
+    :param features_extractor_class: SB3 features extractor (default NatureCNN: conv 32/64/64,
+        kernels 8/4/3, strides 4/2/1, then FC 256, the paper's encoder).
     :param features_extractor_kwargs: its keyword arguments.
     :param normalize_images: divide images by 255.
     :param optimizer_class: optimizer (Adam).
     :param optimizer_kwargs: its keyword arguments.
     :param planner_seed: seed of the planner's samples for ``deterministic=True``.
-    :param ensemble_size: B, collision models trained on their own bootstrap resamples (1: one
-        model, the GCG paper). B > 1 or ``dropout > 0`` makes the model a ``GCGEnsemble``.
+    :param ensemble_size: B, members of the bootstrap ensemble (1: one model).
     :param dropout: drop probability before the last layer of the y-hat heads (0: none).
-    :param mc_samples: M, dropout passes per member at planning time (1 when ``dropout`` is 0).
-    :param risk_lambda: lambda_STD >= 0: plan with sigmoid(E[f] + lambda_STD * std) of the
-        pre-sigmoid outputs f over members and passes (0: sigmoid(E[f])).
-    :param risk_const: lambda_CONST >= 0: a constant margin added to E[f] instead (ablation).
-    :param speed_cost: plan with the speed-dependent cost of
-        :class:`~gcg_agent.uncertainty.SpeedCost` (a dict of its fields) instead of minus the
-        summed collision probability; needs a Box action whose second entry is the speed.
-    :param planning_dtype: precision of the sequence scoring at planning time: ``"float32"``
-        (default) or ``"bfloat16"``, which runs the action embedding, the LSTM and the heads
-        under ``torch.autocast`` (the observation encoder and the objective stay float32) and
-        sends every sequence through ``nn.LSTM``'s fused kernel. On CPUs with AMX (Intel Xeon
-        Sapphire Rapids and later) that cuts a K = 4096 plan's time by about a third; without
-        bfloat16 matrix units it is about 10x slower (the same CPU limited to AVX2; measured on
-        CPUs only). Exploration plans use it too; gradient steps are always float32. Not for
-        ensembles.
+    :param mc_samples: M, dropout passes per member when planning.
+    :param risk_lambda: lambda_STD of the risk-averse estimate.
+    :param risk_const: lambda_CONST, a constant margin (ablation).
+    :param speed_cost: :class:`~gcg_agent.objective.SpeedCost` fields, or None.
+    :param planning_dtype: precision of the sequence scoring: ``"float32"`` (default) or
+        ``"bfloat16"`` (the action embedding, the LSTM and the heads under
+        ``torch.autocast``; faster only on CPUs with bfloat16 matrix units, such as AMX; see
+        docs/benchmarks.md). Gradient steps are always float32.
     """
 
     def __init__(
@@ -257,7 +91,6 @@ class GCGPolicy(BasePolicy):
         planner_kwargs: dict[str, Any] | None = None,
         objective: str = "collision",
         value_weight: float = 1.0,
-        speed_weight: float = 0.0,
         use_target: bool = False,
         use_average: bool = False,
         net_arch: list[int] | None = None,
@@ -291,17 +124,6 @@ class GCGPolicy(BasePolicy):
             normalize_images=normalize_images,
             squash_output=isinstance(action_space, spaces.Box),
         )
-        if objective not in OBJECTIVES:
-            raise ValueError(
-                f"objective = {objective!r} is not known: must be one of {list(OBJECTIVES)}"
-            )
-        if speed_weight and not (
-            isinstance(action_space, spaces.Box) and action_space.shape[0] >= 2
-        ):
-            raise ValueError(
-                f"speed_weight = {speed_weight} needs a Box action space whose "
-                f"second entry is the speed, got {action_space}"
-            )
         if speed_cost is not None and not (
             isinstance(action_space, spaces.Box) and action_space.shape[0] >= 2
         ):
@@ -309,18 +131,21 @@ class GCGPolicy(BasePolicy):
                 f"speed_cost needs a Box action space whose second entry is the speed, got "
                 f"{action_space}"
             )
+        self.speed_cost = None if speed_cost is None else dict(speed_cost)
+        self.objective = Objective(
+            objective,
+            value_weight,
+            risk_lambda,
+            risk_const,
+            None if speed_cost is None else SpeedCost.from_kwargs(self.speed_cost or {}),
+        )
         self.ensemble_size, self.dropout, self.mc_samples = ensemble_size, dropout, mc_samples
         self.planning_dtype = planning_dtype
-        self.risk_lambda, self.risk_const = risk_lambda, risk_const
-        self.speed_cost = None if speed_cost is None else dict(speed_cost)
-        self.cost = None if speed_cost is None else SpeedCost.from_kwargs(self.speed_cost)
         if net_arch is None:
-            image = issubclass(features_extractor_class, (NatureCNN, ConvEncoder))
-            net_arch = [128] if image else [256, 128]
+            net_arch = [128] if issubclass(features_extractor_class, NatureCNN) else [256, 128]
         self.horizon, self.num_samples = horizon, num_samples
         self.planner_name = planner
         self.planner_kwargs = dict(planner_kwargs or {})
-        self.objective, self.value_weight, self.speed_weight = objective, value_weight, speed_weight
         self.use_target, self.use_average = use_target, use_average
         self.net_arch = net_arch
         self.action_net_arch = [16, 16] if action_net_arch is None else action_net_arch
@@ -331,11 +156,12 @@ class GCGPolicy(BasePolicy):
             planner, action_space, horizon, num_samples, **self.planner_kwargs
         )
         self._generator: th.Generator | None = None
+        self._warm_start: th.Tensor | None = None  # predict's planner state, in and out
         self._build(lr_schedule)
 
-    def _make_model(self) -> GCGModel | GCGEnsemble:
-        def member() -> GCGModel:
-            return GCGModel(
+    def _make_model(self) -> GCGModel:
+        def member() -> GCGNetwork:
+            return GCGNetwork(
                 self.make_features_extractor(),
                 self.action_space,
                 self.net_arch,
@@ -346,9 +172,7 @@ class GCGPolicy(BasePolicy):
                 self.dropout,
             )
 
-        if self.ensemble_size == 1 and not self.dropout:
-            return member()
-        return GCGEnsemble([member() for _ in range(self.ensemble_size)], self.dropout)
+        return GCGModel(member, self.ensemble_size, self.dropout)
 
     @property
     def planning_dtype(self) -> str:
@@ -362,49 +186,34 @@ class GCGPolicy(BasePolicy):
             raise ValueError(
                 f"planning_dtype = {value!r} is not known: must be one of {list(PLANNING_DTYPES)}"
             )
-        if value != "float32" and (self.ensemble_size > 1 or self.dropout):
-            raise ValueError(
-                f"planning_dtype = {value!r} scores one model's rollout, but ensemble_size = "
-                f"{self.ensemble_size} and dropout = {self.dropout} make an ensemble: use "
-                "planning_dtype='float32'"
-            )
         self._planning_dtype = value
-
-    @property
-    def uses_estimates(self) -> bool:
-        """Whether planning scores risk estimates (ensemble, dropout, margins or speed cost)
-        rather than the plain sigmoid of one model's y-hat."""
-        return isinstance(self.model, GCGEnsemble) or bool(
-            self.risk_lambda or self.risk_const or self.cost
-        )
 
     def _build(self, lr_schedule: Schedule) -> None:
         self.model = self._make_model()
-        self.model_target = self._make_model() if self.use_target else None
-        if self.model_target is not None:
-            self.model_target.load_state_dict(self.model.state_dict())
-            self.model_target.train(False)
-        self.model_average = self._make_model() if self.use_average else None
-        if self.model_average is not None:
-            self.model_average.load_state_dict(self.model.state_dict())
-            self.model_average.train(False)
+        self.model_target = self._frozen_copy() if self.use_target else None
+        self.model_average = self._frozen_copy() if self.use_average else None
         kwargs = dict(self.optimizer_kwargs)
-        adam = self.optimizer_class in (th.optim.Adam, th.optim.AdamW)
-        if adam and not {"fused", "foreach"} & set(kwargs):
-            # One fused kernel for every tensor: 3x faster steps than the per-tensor loop on
-            # CPU (fused CPU Adam(W) needs torch 2.4; before it, one kernel per op for all).
+        if self.optimizer_class in (th.optim.Adam, th.optim.AdamW) and not (
+            {"fused", "foreach"} & set(kwargs)
+        ):
+            # One kernel for every tensor: 3x faster steps on CPU (fused CPU Adam needs torch 2.4).
             kwargs["fused" if _TORCH_VERSION >= (2, 4) else "foreach"] = True
         self.optimizer = self.optimizer_class(self.model.parameters(), lr=lr_schedule(1), **kwargs)
         # Listed once: SB3 switches the mode three times per env step and every gradient step
-        # walks the tensors twice (clipping, the average); listing them once made a training
-        # env step 9% faster on a 2-core CPU (docs/benchmarks.md). The modules and tensors
-        # never change afterwards: loading weights copies into them.
+        # walks the tensors twice (clipping, the average). Loading weights copies into them.
         self._online_modules = list(self.model.modules())
         self._custom_train = any(type(m).train is not nn.Module.train for m in self._online_modules)
         self.online_parameters: list[nn.Parameter] = list(self.model.parameters())
         self.average_parameters: list[nn.Parameter] = (
             [] if self.model_average is None else list(self.model_average.parameters())
         )
+
+    def _frozen_copy(self) -> GCGModel:
+        """A copy of the online model's weights, always in evaluation mode."""
+        copy = self._make_model()
+        copy.load_state_dict(self.model.state_dict())
+        copy.train(False)
+        return copy
 
     @property
     def device(self) -> th.device:
@@ -414,13 +223,13 @@ class GCGPolicy(BasePolicy):
     def _get_constructor_parameters(self) -> dict[str, Any]:
         data = super()._get_constructor_parameters()
         data.update(
+            lr_schedule=self._dummy_schedule,  # as SB3's policies: not needed to load a policy
             horizon=self.horizon,
             num_samples=self.num_samples,
             planner=self.planner_name,
             planner_kwargs=self.planner_kwargs,
-            objective=self.objective,
-            value_weight=self.value_weight,
-            speed_weight=self.speed_weight,
+            objective=self.objective.kind,
+            value_weight=self.objective.value_weight,
             use_target=self.use_target,
             use_average=self.use_average,
             net_arch=self.net_arch,
@@ -435,79 +244,42 @@ class GCGPolicy(BasePolicy):
             ensemble_size=self.ensemble_size,
             dropout=self.dropout,
             mc_samples=self.mc_samples,
-            risk_lambda=self.risk_lambda,
-            risk_const=self.risk_const,
+            risk_lambda=self.objective.risk_lambda,
+            risk_const=self.objective.risk_const,
             speed_cost=self.speed_cost,
             planning_dtype=self.planning_dtype,
         )
         return data
 
-    # ---- model evaluation ------------------------------------------------------------------
-    def encode(
-        self, obs: PyTorchObs, model: GCGModel | GCGEnsemble | None = None
-    ) -> tuple[th.Tensor, th.Tensor]:
-        """Initial LSTM state of ``model`` (default: the online model) for observations (N, ...):
-        (h0, c0), each (N, U), or (B, N, U) for an ensemble of B members."""
+    # ---- the model ---------------------------------------------------------------------------
+    def encode(self, obs: PyTorchObs, model: GCGModel | None = None) -> State:
+        """Initial LSTM states (h0, c0), each (B, N, U), of ``model`` (default: the online
+        model) for observations (N, ...)."""
         model = self.model if model is None else model
         inputs = preprocess_obs(obs, self.observation_space, self.normalize_images)
+        assert isinstance(inputs, th.Tensor)
         if model.channels_last and inputs.dim() == 4:
             inputs = inputs.contiguous(memory_format=th.channels_last)
-        if isinstance(model, GCGEnsemble):
-            states = [m.encode(m.features_extractor(inputs)) for m in model.members]
-            return th.stack([s[0] for s in states]), th.stack([s[1] for s in states])
-        return model.encode(model.features_extractor(inputs))
-
-    def member_logits(self, obs: PyTorchObs, actions: th.Tensor) -> th.Tensor:
-        """Training forward of every ensemble member: collision logits (B, N, H) for
-        observations (N, ...) and actions (N, H, A), dropout as in the current mode."""
-        assert isinstance(self.model, GCGEnsemble)
-        h0, c0 = self.encode(obs)
-        return th.stack(
-            [m.unroll(h0[i], c0[i], actions)[0] for i, m in enumerate(self.model.members)]
-        )
+        return model.encode(inputs)
 
     def evaluate(
         self, obs: PyTorchObs, actions: th.Tensor, model: GCGModel | None = None
     ) -> tuple[th.Tensor, th.Tensor]:
-        """``G(obs, actions)``: y_hat, b_hat (B, H) for observations (B, ...) and (B, H, A)."""
+        """``G(obs, actions)`` of every member: y_hat, b_hat (B, N, H) for observations
+        (N, ...) and actions (N, H, A)."""
         model = self.model if model is None else model
-        h0, c0 = self.encode(obs, model)
-        return model.unroll(h0, c0, actions)
+        return model(self.encode(obs, model), actions)
 
-    def planning_model(self, deterministic: bool) -> GCGModel | GCGEnsemble:
-        """The network a plan scores with: the averaged weights for deterministic plans when
+    def planning_model(self, deterministic: bool) -> GCGModel:
+        """The weights a plan scores with: the average for deterministic plans when
         ``use_average`` is set, else the online model."""
         if deterministic and self.model_average is not None:
             return self.model_average
         return self.model
 
-    def estimates(
-        self,
-        state: tuple[th.Tensor, th.Tensor],
-        candidates: th.Tensor,
-        scales: th.Tensor | None,
-        model: GCGModel | GCGEnsemble | None = None,
-    ) -> dict[str, th.Tensor]:
-        """Collision ``mean``, ``std`` and ``risk`` (N, K, H) of candidates (N, K, H, A) from the
-        encodings of N observations by ``model`` (default: the online model); ``scales`` are the
-        ensemble's dropout scales."""
-        model = self.model if model is None else model
-        batch, k = candidates.shape[:2]
-        if isinstance(model, GCGEnsemble):
-            assert scales is not None
-            h0, c0 = state if batch == 1 else (s.repeat_interleave(k, dim=1) for s in state)
-            flat = candidates.reshape(batch * k, *candidates.shape[2:])
-            logits = model.rollout_logits(h0, c0, flat, scales).flatten(0, 1)
-        else:
-            logits = self.rollout_candidates(state, candidates, model, values=False)[0][None]
-        found = risk_estimates(logits, self.risk_lambda, self.risk_const)
-        return {key: value.reshape(batch, k, -1) for key, value in found.items()}
-
     def dropout_scales(self, deterministic: bool) -> th.Tensor | None:
-        """The M dropout passes of one plan (None without an ensemble); deterministic plans
-        draw them from their own fixed seed, so that a plan stays a function of the obs."""
-        if not isinstance(self.model, GCGEnsemble):
-            return None
+        """The M dropout passes of one plan (None without dropout); deterministic plans draw
+        them from their own fixed seed, so that a plan stays a function of the observation."""
         generator = (
             th.Generator(device=self.device).manual_seed(self.planner_seed + 2)
             if deterministic
@@ -515,57 +287,36 @@ class GCGPolicy(BasePolicy):
         )
         return self.model.dropout_scales(self.mc_samples, generator, self.device)
 
-    def rollout_candidates(
+    def rollout(
         self,
-        state: tuple[th.Tensor, th.Tensor],
+        state: State,
         candidates: th.Tensor,
         model: GCGModel,
+        scales: th.Tensor | None,
         values: bool,
     ) -> tuple[th.Tensor, th.Tensor | None]:
-        """``model.rollout`` of candidates (B, K, H, A) from encodings (B, U): y_hat and b_hat
-        (None unless ``values``), each (B K, H), rows ordered observation-major."""
+        """Collision logit samples (S, N, K, H) and b-hat (N, K, H) (None unless ``values``)
+        of candidates (N, K, H, A) from the encodings ``state`` of N observations."""
         batch, k = candidates.shape[:2]
-        h0, c0 = state if batch == 1 else (s.repeat_interleave(k, dim=0) for s in state)
+        if state[0].shape[1] > 1:
+            state = (state[0].repeat_interleave(k, dim=1), state[1].repeat_interleave(k, dim=1))
         flat = candidates.reshape(batch * k, *candidates.shape[2:])
         if self.planning_dtype == "float32":
-            return model.rollout(h0, c0, flat, values=values)
-        # In bfloat16 nn.LSTM's fused (oneDNN) kernel beats the chunked cell loop: 16.6-20.8
-        # against 29.7-31.5 ms at K = 4096 on a 2-core Xeon with AMX (the kernel is the faster
-        # path at small K in float32 already).
-        with th.autocast(flat.device.type, dtype=th.bfloat16):
-            y_hat, b_hat = model.rollout_time_major(h0, c0, flat, values=values)
-        return y_hat.float(), None if b_hat is None else b_hat.float()
-
-    def score_sequences(
-        self,
-        state: tuple[th.Tensor, th.Tensor],
-        candidates: th.Tensor,
-        model: GCGModel | GCGEnsemble | None = None,
-        scales: th.Tensor | None = None,
-    ) -> th.Tensor:
-        """Planning objective of candidates (B, K, H, A) from encodings (B, U) by ``model``
-        (default: the online model): (B, K)."""
-        model = self.model if model is None else model
-        if self.uses_estimates:
-            risk = self.estimates(state, candidates, scales, model)["risk"]
-            if self.cost is not None:
-                return -self.cost(candidates[..., 1], risk)
-            return -risk.sum(dim=-1)
-        assert isinstance(model, GCGModel)
-        batch, k = candidates.shape[:2]
-        y_hat, b_hat = self.rollout_candidates(
-            state, candidates, model, values=self.objective != "collision"
-        )
-        if self.objective == "value":
-            score = b_hat[:, -1]
+            logits, b_hat = model.rollout(state, flat, scales, values)
         else:
-            score = -th.sigmoid(y_hat).sum(dim=1)
-            if self.objective == "hybrid":
-                score = score + self.value_weight * b_hat[:, -1]
-        score = score.reshape(batch, k)
-        if self.speed_weight:
-            score = score + self.speed_weight * candidates[..., 1].sum(dim=-1)
-        return score
+            with th.autocast(flat.device.type, dtype=th.bfloat16):
+                logits, b_hat = model.rollout(state, flat, scales, values)
+            logits, b_hat = logits.float(), None if b_hat is None else b_hat.float()
+        logits = logits.view(-1, batch, k, logits.shape[-1])
+        return logits, None if b_hat is None else b_hat.view(batch, k, -1)
+
+    def collision_estimates(
+        self, state: State, candidates: th.Tensor, model: GCGModel, scales: th.Tensor | None
+    ) -> dict[str, th.Tensor]:
+        """Collision ``mean``, ``std`` and ``risk`` (N, K, H) of candidates (N, K, H, A)
+        (:func:`~gcg_agent.objective.risk_estimates`)."""
+        logits, _ = self.rollout(state, candidates, model, scales, values=False)
+        return risk_estimates(logits, self.objective.risk_lambda, self.objective.risk_const)
 
     # ---- planning ----------------------------------------------------------------------------
     def generator(self, deterministic: bool) -> th.Generator:
@@ -583,25 +334,27 @@ class GCGPolicy(BasePolicy):
 
     @th.no_grad()
     def plan(
-        self,
-        obs: PyTorchObs,
-        deterministic: bool = True,
-        warm_start: th.Tensor | None = None,
-        model: GCGModel | GCGEnsemble | None = None,
+        self, obs: PyTorchObs, deterministic: bool = True, warm_start: th.Tensor | None = None
     ) -> tuple[th.Tensor, th.Tensor | None]:
-        """Best action sequences (B, H, A) in the model's action format, and the planner state.
+        """Best action sequences (N, H, A) in the model's action format, and the planner state.
 
-        Deterministic planning draws one set of samples from a fixed seed and scores it for every
-        observation, so an observation's plan does not depend on the others in the batch; it
-        scores with ``model``, by default :meth:`planning_model` (the averaged weights when
-        ``use_average`` is set).
+        Deterministic planning draws one set of samples from a fixed seed and scores it for
+        every observation, so an observation's plan does not depend on the others in the
+        batch; it scores with :meth:`planning_model`.
         """
-        model = self.planning_model(deterministic) if model is None else model
+        model = self.planning_model(deterministic)
         state = self.encode(obs, model)
         scales = self.dropout_scales(deterministic)
+
+        def score(candidates: th.Tensor) -> th.Tensor:
+            logits, values = self.rollout(
+                state, candidates, model, scales, self.objective.needs_values
+            )
+            return self.objective(logits, values, candidates)
+
         return self.planner.plan(
-            lambda c: self.score_sequences(state, c, model, scales),
-            state[0].shape[-2],
+            score,
+            state[0].shape[1],
             self.generator(deterministic),
             self.device,
             warm_start,
@@ -609,7 +362,7 @@ class GCGPolicy(BasePolicy):
         )
 
     def _predict(self, observation: PyTorchObs, deterministic: bool = True) -> th.Tensor:
-        best, _ = self.plan(observation, deterministic)
+        best, self._warm_start = self.plan(observation, deterministic, self._warm_start)
         first = best[:, 0]
         return first[:, 0].long() if isinstance(self.action_space, spaces.Discrete) else first
 
@@ -620,16 +373,14 @@ class GCGPolicy(BasePolicy):
         episode_start: np.ndarray | None = None,
         deterministic: bool = False,
     ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
-        """Plan and return the first action of the best sequence (MPC).
+        """Plan and return the first action of the best sequence (MPC), as SB3's ``predict``.
 
-        ``state`` is the planner's warm start (CEM: the previous plan, shifted by one step), as a
-        recurrent policy's state; it is reset where ``episode_start`` is set. Random shooting has
-        no state. With ``deterministic=True`` and ``state=None`` the result is a pure function of
-        the observation and the weights.
+        ``state`` is the planner's warm start (CEM: the previous plan, shifted by one step), as
+        a recurrent policy's state; it is reset where ``episode_start`` is set. Random shooting
+        has no state. With ``deterministic=True`` and ``state=None`` the result is a pure
+        function of the observation and the weights.
         """
-        self.set_training_mode(False)
-        obs_tensor, vectorized = self.obs_to_tensor(observation)
-        warm = None
+        self._warm_start = None
         if state is not None and state[0] is not None:
             warm = th.as_tensor(state[0], device=self.device)
             if episode_start is not None:
@@ -637,25 +388,18 @@ class GCGPolicy(BasePolicy):
                 width = warm.shape[-1]
                 fresh = th.full_like(warm, 1.0 / width) if self.planner.discrete else 0 * warm
                 warm = th.where(keep[:, None, None], warm, fresh)
-        best, new_state = self.plan(obs_tensor, deterministic, warm)
-        first = best[:, 0]
-        if isinstance(self.action_space, spaces.Discrete):
-            actions = first[:, 0].long().cpu().numpy()
-        else:
-            actions = self.unscale_action(first.cpu().numpy())
-        if not vectorized:
-            actions = actions.squeeze(axis=0)
-        out_state = None if new_state is None else (new_state.cpu().numpy(),)
-        return actions, out_state  # type: ignore[return-value]
+            self._warm_start = warm
+        actions, _ = super().predict(observation, None, episode_start, deterministic)
+        new_state, self._warm_start = self._warm_start, None
+        return actions, None if new_state is None else (new_state.cpu().numpy(),)
 
     def forward(self, obs: PyTorchObs, deterministic: bool = True) -> th.Tensor:
         return self._predict(obs, deterministic)
 
     def set_training_mode(self, mode: bool) -> None:
         """Put the online model in training (dropout on) or evaluation mode. The target and the
-        average always stay in evaluation mode; only the online model's modules are visited,
-        which SB3 calls three times per env step. The flags are set on the listed modules directly
-        unless one of them overrides ``train``."""
+        average always stay in evaluation mode. SB3 calls this three times per env step, so the
+        flags are set on the listed modules directly unless one of them overrides ``train``."""
         self.training = mode
         if self._custom_train:
             self.model.train(mode)
