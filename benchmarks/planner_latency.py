@@ -13,7 +13,6 @@ Usage::
     python -m benchmarks.planner_latency                      # K = 4096, H = 16
     python -m benchmarks.planner_latency --num-samples 1024 --repeats 5
     python -m benchmarks.planner_latency --planning-dtype bfloat16
-    python -m benchmarks.planner_latency --rnn-units 32       # a smaller LSTM
 """
 
 from __future__ import annotations
@@ -30,9 +29,10 @@ import torch as th
 from torch import nn
 
 import gcg_envs
-from benchmarks.options import add_rnn_units_option, require_positive
+from benchmarks.options import require_positive
 from gcg_agent import GCG
-from gcg_agent.policies import PLANNING_DTYPES, GCGModel
+from gcg_agent.model import GCGNetwork
+from gcg_agent.policies import PLANNING_DTYPES
 from gcg_bench.results import atomic_write_json, machine
 
 
@@ -40,7 +40,7 @@ def _linears(module: nn.Module) -> list[nn.Linear]:
     return [m for m in module.modules() if isinstance(m, nn.Linear)]
 
 
-def plan_flops(net: GCGModel, num_samples: int, horizon: int, values: bool) -> float:
+def plan_flops(net: GCGNetwork, num_samples: int, horizon: int, values: bool) -> float:
     """Multiply-adds x 2 of one plan's sequence scoring (the encoder is counted separately)."""
     per_step = sum(m.in_features * m.out_features for m in _linears(net.action_net))
     per_step += (net.rnn.input_size + net.rnn_units) * 4 * net.rnn_units  # LSTM gates
@@ -50,7 +50,7 @@ def plan_flops(net: GCGModel, num_samples: int, horizon: int, values: bool) -> f
     return 2.0 * per_step * num_samples * horizon
 
 
-def encoder_flops(net: GCGModel, obs: th.Tensor) -> float:
+def encoder_flops(net: GCGNetwork, obs: th.Tensor) -> float:
     """Multiply-adds x 2 of the convolutions and fully connected layers for one observation."""
     total, x = 0.0, obs.float()[None]
     for layer in net.features_extractor.cnn:
@@ -103,23 +103,14 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--threads", type=int, default=os.cpu_count())
     parser.add_argument("--env", default="GCGHallway-v0")
     parser.add_argument(
-        "--fused-rows",
-        type=int,
-        help="score up to this many sequences with nn.LSTM's fused kernel, more with the "
-        "chunked cell loop (default: GCGModel.fused_rows; 0: always the loop)",
-    )
-    parser.add_argument(
         "--planning-dtype",
         choices=PLANNING_DTYPES,
         default="float32",
         help="precision of the sequence scoring (GCGPolicy's planning_dtype)",
     )
-    add_rnn_units_option(parser)
     parser.add_argument("--json", type=Path)
     args = parser.parse_args(argv)
-    require_positive(parser, args, ("num_samples", "horizon", "repeats", "threads", "rnn_units"))
-    if args.fused_rows is not None and args.fused_rows < 0:
-        parser.error(f"--fused-rows must be 0 or more, got {args.fused_rows}")
+    require_positive(parser, args, ("num_samples", "horizon", "repeats", "threads"))
     th.set_num_threads(args.threads)
     env = gym.make(args.env)
     model = GCG(
@@ -129,15 +120,10 @@ def main(argv: list[str] | None = None) -> dict:
         num_samples=args.num_samples,
         device="cpu",
         seed=0,
-        policy_kwargs={
-            "planning_dtype": args.planning_dtype,
-            **({} if args.rnn_units is None else {"rnn_units": args.rnn_units}),
-        },
+        policy_kwargs={"planning_dtype": args.planning_dtype},
     )
     obs, _ = env.reset(seed=0)
-    net = model.policy.model
-    if args.fused_rows is not None:
-        net.fused_rows = args.fused_rows
+    net = model.policy.model.members[0]
     plan_ms, plan_runs = best_ms(lambda: model.predict(obs, deterministic=True), args.repeats)
     obs_tensor = model.policy.obs_to_tensor(obs)[0][0]
     flops = plan_flops(net, args.num_samples, args.horizon, values=False)
@@ -157,7 +143,6 @@ def main(argv: list[str] | None = None) -> dict:
         "num_samples": args.num_samples,
         "horizon": args.horizon,
         "rnn_units": net.rnn_units,
-        "fused_rows": net.fused_rows,
         "planning_dtype": args.planning_dtype,
         "plan_ms_median": plan_ms,
         "plan_ms_runs": plan_runs,

@@ -31,7 +31,7 @@ def test_planner_latency_reports_ms_flops_and_peak(tmp_path, capsys):
     expected = 2 * 64 * 4 * (16 + 256 + 80 * 256 + 64 * 32 + 32) / 1e9
     assert result["plan_gflop"] > expected  # plus the encoder
     saved = json.loads(out.read_text())
-    assert saved["num_samples"] == 64 and saved["fused_rows"] == 512
+    assert saved["num_samples"] == 64
     assert saved["planning_dtype"] == "float32" and saved["matmul_peak_bf16_gflops"] is None
     assert "| 64 | 4 | float32 |" in capsys.readouterr().out
 
@@ -43,29 +43,6 @@ def test_planner_latency_in_bfloat16_compares_with_the_bfloat16_peak(capsys):
     ratio = result["fraction_of_fp32_peak"] / result["fraction_of_peak"]
     assert ratio == pytest.approx(result["matmul_peak_bf16_gflops"] / result["matmul_peak_gflops"])
     assert "| 32 | 2 | bfloat16 |" in capsys.readouterr().out
-
-
-def test_planner_latency_can_time_the_chunked_loop_and_rejects_negative_rows(capsys):
-    args = ["--num-samples", "32", "--horizon", "2", "--repeats", "1", "--threads", "1"]
-    assert planner_latency.main([*args, "--fused-rows", "0"])["fused_rows"] == 0
-    with pytest.raises(SystemExit):
-        planner_latency.main([*args, "--fused-rows", "-1"])
-    assert "--fused-rows must be 0 or more, got -1" in capsys.readouterr().err
-
-
-def test_planner_latency_times_a_smaller_lstm_and_counts_its_flops(capsys):
-    """--rnn-units 32: the model's LSTM has 32 units, and the plan's FLOP count shrinks by the
-    gate products' difference, (16 + 64) x 256 - (16 + 32) x 128 per sequence step, the head's
-    first layer's, (64 - 32) x 32, and, once per plan, the initial state's, 128 x (128 - 64)."""
-    args = ["--num-samples", "32", "--horizon", "2", "--repeats", "1", "--threads", "1"]
-    small, full = (planner_latency.main([*args, *extra]) for extra in (["--rnn-units", "32"], []))
-    assert small["rnn_units"] == 32 and full["rnn_units"] == 64
-    per_step = (16 + 64) * 256 - (16 + 32) * 128 + (64 - 32) * 32
-    expected = 2 * (per_step * 32 * 2 + 128 * (128 - 64))
-    assert (full["plan_gflop"] - small["plan_gflop"]) * 1e9 == pytest.approx(expected)
-    with pytest.raises(SystemExit):
-        planner_latency.main([*args, "--rnn-units", "0"])
-    assert "--rnn-units must be a positive integer, got 0" in capsys.readouterr().err
 
 
 def test_ensemble_latency_times_both_models_in_one_run(tmp_path, capsys):
