@@ -14,6 +14,7 @@ same interface whatever B and M are: states and outputs carry a leading member (
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import cast
 
 import numpy as np
 import torch as th
@@ -136,15 +137,20 @@ class GCGModel(nn.Module):
     def __len__(self) -> int:
         return len(self.members)
 
+    @property
+    def _members(self) -> list[GCGNetwork]:
+        """``members`` as the type checker should see it (the ModuleList itself)."""
+        return cast("list[GCGNetwork]", self.members)
+
     def encode(self, inputs: th.Tensor) -> State:
         """Initial LSTM states (h0, c0), each (B, N, U), of preprocessed observations."""
-        states = [member.encode(inputs) for member in self.members]
+        states = [member.encode(inputs) for member in self._members]
         return th.stack([s[0] for s in states]), th.stack([s[1] for s in states])
 
     def forward(self, state: State, actions: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
         """Every member's y_hat, b_hat (B, N, H) from ``state`` over ``actions`` (N, H, A),
         with dropout as in the current mode (training)."""
-        outputs = [m(state[0][i], state[1][i], actions) for i, m in enumerate(self.members)]
+        outputs = [m(state[0][i], state[1][i], actions) for i, m in enumerate(self._members)]
         return th.stack([y for y, _ in outputs]), th.stack([b for _, b in outputs])
 
     def dropout_scales(
@@ -154,7 +160,7 @@ class GCGModel(nn.Module):
         without dropout (one pass, the heads as they are)."""
         if not self.dropout:
             return None
-        last = self.members[0].y_head[-1]
+        last = self._members[0].y_head[-1]
         assert isinstance(last, nn.Linear)
         shape = (len(self), last.in_features, passes)
         keep = th.rand(shape, generator=generator, device=device) >= self.dropout
@@ -175,7 +181,7 @@ class GCGModel(nn.Module):
         """
         n = actions.shape[0]
         samples, b_hat = [], None
-        for i, member in enumerate(self.members):
+        for i, member in enumerate(self._members):
             h0, c0 = (s[i].expand(n, -1) for s in state)
             out = member.core(h0, c0, actions)
             if scales is None:

@@ -198,13 +198,15 @@ class GCGPolicy(BasePolicy):
         ):
             # One kernel for every tensor: 3x faster steps on CPU (fused CPU Adam needs torch 2.4).
             kwargs["fused" if _TORCH_VERSION >= (2, 4) else "foreach"] = True
-        self.optimizer = self.optimizer_class(self.model.parameters(), lr=lr_schedule(1), **kwargs)
+        self.optimizer = self.optimizer_class(  # type: ignore[call-arg]
+            self.model.parameters(), lr=lr_schedule(1), **kwargs
+        )
         # Listed once: SB3 switches the mode three times per env step and every gradient step
         # walks the tensors twice (clipping, the average). Loading weights copies into them.
         self._online_modules = list(self.model.modules())
         self._custom_train = any(type(m).train is not nn.Module.train for m in self._online_modules)
-        self.online_parameters: list[nn.Parameter] = list(self.model.parameters())
-        self.average_parameters: list[nn.Parameter] = (
+        self.online_parameters: list[th.Tensor] = list(self.model.parameters())
+        self.average_parameters: list[th.Tensor] = (
             [] if self.model_average is None else list(self.model_average.parameters())
         )
 
