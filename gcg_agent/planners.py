@@ -13,6 +13,7 @@ each row's plan is the one it would get alone (deterministic planning of a batch
 
 from __future__ import annotations
 
+import inspect
 from abc import ABC, abstractmethod
 from collections.abc import Callable
 
@@ -225,4 +226,11 @@ def make_planner(
     """The planner called ``name`` (``"random_shooting"`` or ``"cem"``)."""
     if name not in PLANNERS:
         raise ValueError(f"planner = {name!r} is not known: must be one of {sorted(PLANNERS)}")
+    fixed = ("action_space", "horizon", "num_samples")
+    allowed = sorted(set(inspect.signature(PLANNERS[name]).parameters) - set(fixed))
+    unknown = sorted(set(kwargs) - set(allowed))
+    if unknown:
+        raise ValueError(
+            f"planner_kwargs {unknown} are not known for planner = {name!r}: allowed {allowed}"
+        )
     return PLANNERS[name](action_space, horizon, num_samples, **kwargs)

@@ -1,5 +1,6 @@
 """The computation graph (gcg_agent.model): the paper's layers, one interface for one model and
-for an ensemble, the planning rollout against the training forward, MC dropout passes."""
+for an ensemble, the planning rollout against the training forward, MC dropout passes, and the
+members' bootstrap resamples."""
 
 from __future__ import annotations
 
@@ -10,7 +11,8 @@ import numpy as np
 import pytest
 import torch as th
 
-from gcg_agent import GCGModel, GCGNetwork, GCGPolicy
+from gcg_agent import GCGModel, GCGNetwork, GCGPolicy, SequenceReplayBuffer
+from gcg_agent.buffers import bootstrap_counts
 from gcg_agent.model import State
 from tests.agent.common import sequences, speed_env, tiny
 
@@ -187,3 +189,29 @@ def test_members_differ_and_dropout_passes_add_spread():
     one = tiny(env, horizon=4, dropout=0.5, mc_samples=8)
     assert len(one.policy.model) == 1 and one.policy.model.dropout == 0.5
     assert one.collision_estimates(obs, sequences())["std"].min() > 0
+
+
+def test_members_bootstrap_resamples_are_independent_poisson_one_counts():
+    counts = bootstrap_counts(np.random.default_rng(0), (200_000,), 5)
+    assert counts.shape == (200_000, 5) and counts.dtype == np.uint8
+    assert abs(counts.mean() - 1.0) < 0.01 and abs(counts.var() - 1.0) < 0.02
+    assert abs((counts == 0).mean() - math.exp(-1)) < 0.005  # left out of a member's resample
+    members = counts.T.astype(float)  # members' resamples are independent
+    assert np.abs(np.corrcoef(members)[np.triu_indices(5, 1)]).max() < 0.01
+
+
+def test_the_buffer_returns_the_counts_of_each_window_start():
+    space = gym.spaces.Box(-1.0, 1.0, (3,), np.float32)
+    actions = gym.spaces.Box(-1.0, 1.0, (1,), np.float32)
+    np.random.seed(0)
+    buffer = SequenceReplayBuffer(100, space, actions, "cpu", horizon=2, ensemble_size=4)
+    for step in range(30):
+        obs = np.full((1, 3), step, np.float32)
+        buffer.add(obs, obs, np.zeros((1, 1)), np.zeros(1), np.zeros(1), [{"collision": False}])
+    assert buffer.member_counts.shape == (100, 1, 4)
+    stored = buffer.member_counts[:30, 0]
+    assert 0.5 < stored.mean() < 1.5 and (stored == 0).any() and (stored > 1).any()
+    t = np.array([0, 5, 17])
+    samples = buffer._get_samples(t, np.zeros(3, dtype=int))
+    np.testing.assert_array_equal(samples.member_weights.numpy(), stored[t])
+    assert buffer.sample(4).member_weights.shape == (4, 4)

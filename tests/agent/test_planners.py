@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import re
+
 import pytest
 import torch as th
 from gymnasium import spaces
@@ -106,9 +108,57 @@ def test_same_generator_seed_same_plan():
         ({"name": "random_shooting", "horizon": 0}, "must be >= 1"),
         ({"name": "random_shooting", "hold": 5}, "hold = 5 is not allowed"),
         ({"name": "random_shooting", "hold": 0}, "hold = 0 is not allowed"),
+        ({"name": "random_shooting", "hold": True}, "hold = True is not allowed"),
+        ({"name": "cem", "iterations": 0}, "CEM needs iterations >= 1"),
+        ({"name": "cem", "smoothing": 1.0}, "0 <= smoothing < 1 and init_std > 0"),
+        ({"name": "cem", "init_std": 0.0}, "init_std = 0.0"),
+        (
+            {"name": "cem", "hold": 2},
+            "planner_kwargs ['hold'] are not known for planner = 'cem': allowed ['elites', "
+            "'init_std', 'iterations', 'smoothing']",
+        ),
     ],
 )
 def test_bad_planner_settings(kwargs, fragment):
     settings = {"action_space": BOX, "horizon": 4, "num_samples": 64, **kwargs}
-    with pytest.raises(ValueError, match=fragment.replace("(", r"\(").replace(")", r"\)")):
+    with pytest.raises(ValueError, match=re.escape(fragment)):
         make_planner(**settings)
+
+
+def targets_per_row(targets: th.Tensor):
+    """A score whose best sequence differs per row: minus the distance to that row's target."""
+
+    def score(candidates: th.Tensor) -> th.Tensor:
+        return -((candidates - targets[:, None, None]) ** 2).sum(dim=(-1, -2))
+
+    return score
+
+
+@pytest.mark.parametrize(
+    "planner",
+    [RandomShooting(BOX, 4, 64, hold=2), CEM(BOX, 4, 64, iterations=2, elites=8)],
+    ids=["random_shooting", "cem"],
+)
+def test_shared_draws_give_each_row_its_plan_alone(planner):
+    """shared=True: each row's plan is the one it gets as a batch of one from the same
+    generator state (deterministic planning of a batch); without it, the rows draw apart."""
+    targets = th.tensor([[0.5, -0.25], [-0.8, 0.1], [0.0, 0.9]])
+    batch, _ = planner.plan(targets_per_row(targets), 3, generator(), th.device("cpu"), shared=True)
+    for row in range(3):
+        alone, _ = planner.plan(
+            targets_per_row(targets[row : row + 1]), 1, generator(), th.device("cpu"), shared=True
+        )
+        assert th.equal(batch[row], alone[0])
+    same = targets[:1].expand(3, 2)
+    apart, _ = planner.plan(targets_per_row(same), 3, generator(), th.device("cpu"))
+    assert not th.equal(apart[0], apart[1])
+
+
+def test_cem_warm_start_shifts_the_previous_mean_and_checks_its_shape():
+    cem = CEM(BOX, horizon=4, num_samples=32, iterations=2, elites=4)
+    mean = th.arange(16.0).reshape(1, 4, 4)[..., :2].contiguous()  # (1, H=4, A=2)
+    shifted = cem._shifted(mean, 1, th.device("cpu"))
+    assert th.equal(shifted[:, :3], mean[:, 1:]) and th.equal(shifted[:, 3], th.zeros(1, 2))
+    assert th.equal(cem._shifted(None, 2, th.device("cpu")), th.zeros(2, 4, 2))
+    with pytest.raises(ValueError, match=re.escape("CEM warm start has shape (1, 3, 2), expected")):
+        cem.plan(distance_score, 1, generator(), th.device("cpu"), warm_start=th.zeros(1, 3, 2))
