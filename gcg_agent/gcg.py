@@ -11,6 +11,7 @@ from stable_baselines3.common.off_policy_algorithm import OffPolicyAlgorithm
 from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback, Schedule
 from stable_baselines3.common.utils import polyak_update
+from stable_baselines3.common.vec_env import VecEnv, unwrap_vec_normalize
 
 from gcg_agent.buffers import SequenceReplayBuffer, SequenceSamples
 from gcg_agent.checks import checked_int, is_real
@@ -21,6 +22,11 @@ from gcg_agent.policies import CnnPolicy, GCGPolicy, MlpPolicy
 __all__ = ["GCG", "PRESETS"]
 
 SelfGCG = TypeVar("SelfGCG", bound="GCG")
+
+_NO_VEC_NORMALIZE = (
+    "GCG does not support VecNormalize: its replay buffer stores the raw observations it plans "
+    "from; normalise inside the env (a gymnasium ObservationWrapper) instead"
+)
 
 #: The paper's instantiations of one graph (DESIGN.md's preset table). ``bootstrap``: b-hat is
 #: trained to an N = H step double-Q target with a target network.
@@ -234,11 +240,7 @@ class GCG(OffPolicyAlgorithm):
 
     def _setup_model(self) -> None:
         if self._vec_normalize_env is not None:
-            raise ValueError(
-                "GCG does not support VecNormalize: its replay buffer stores the raw "
-                "observations it plans from; normalise inside the env (a gymnasium "
-                "ObservationWrapper) instead"
-            )
+            raise ValueError(_NO_VEC_NORMALIZE)
         if isinstance(self.action_space, spaces.Discrete) and self.action_space.start != 0:
             raise ValueError(
                 f"GCG needs Discrete actions numbered from 0, got {self.action_space} (start = "
@@ -267,6 +269,12 @@ class GCG(OffPolicyAlgorithm):
         points = self._exploration_points or default_exploration(self.action_space)
         self.exploration_schedule = checked_schedule(points, self.action_space)
         self.exploration_rate = self.exploration_schedule(self.num_timesteps)
+
+    def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
+        """SB3's ``set_env``; a ``VecNormalize`` is refused, as at construction."""
+        if isinstance(env, VecEnv) and unwrap_vec_normalize(env) is not None:
+            raise ValueError(_NO_VEC_NORMALIZE)
+        super().set_env(env, force_reset)
 
     @staticmethod
     def _check_uncertainty(
