@@ -110,10 +110,21 @@ def test_uniform_actions_before_learning_starts_then_a_plan_every_step():
     assert model._n_updates == 70 - starts
 
 
+class Doubled(gym.ActionWrapper):
+    """GCGHallway-v0 with steering actions in [-2, 2]."""
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        self.action_space = spaces.Box(-2.0, 2.0, (1,), np.float32)
+
+    def action(self, action: np.ndarray) -> np.ndarray:
+        return action / 2
+
+
 def test_warm_up_actions_are_the_drawn_actions_themselves():
     """Before learning_starts the env gets action_space.sample() as drawn (float32 bits kept),
     and the buffer stores it scaled to [-1, 1]."""
-    env = gym.wrappers.RescaleAction(gym.make("GCGHallway-v0"), -2.0, 2.0)
+    env = Doubled(gym.make("GCGHallway-v0"))
     model = tiny(env, learning_starts=100)
     model.learn(1)  # sets up the env
     model.action_space.seed(3)
