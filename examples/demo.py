@@ -1,12 +1,20 @@
-"""Demo: train GCG briefly on GCGHallway-v0, then compare it with a random and a scripted policy.
+"""Demo: what GCG reaches on GCGHallway-v0, and that it learns.
 
-GCG (collision preset, H = 16) trains for ``--train-steps`` env steps (a few minutes on a laptop
-CPU), then each policy drives ``--episodes`` evaluation episodes; the demo prints how far each
-gets before colliding and writes a plot (``results.png``) and a picture of the hallway and the
-camera (``hallway.png``).
+Four policies drive the same ``--episodes`` evaluation episodes of GCGHallway-v0 (500 m cap):
 
-The scripted policy reads only the camera image: in each column it measures how tall the wall or
-obstacle is (taller is nearer) and steers towards the most open direction.
+- ``random``: uniformly random steering;
+- ``scripted``: a hand-written policy that reads only the camera image (in each column it
+  measures how tall the wall or obstacle is, taller is nearer, and steers towards the most open
+  direction);
+- ``GCG, pretrained``: the pretrained model of record (the settings of record, 50k env steps),
+  ``docs/results/pretrained/gcg_GCGHallway-v0.zip``;
+- ``GCG, this demo``: GCG trained here for ``--train-steps`` env steps with the settings of
+  record (``gcg_bench/hyperparams/gcg.yml``) except ``learning_starts``: 1000 random steps
+  instead of 20000, so that it learns within the demo's few minutes.
+
+The demo prints each one's mean distance before a collision and writes ``results.png`` (the
+four side by side) and ``pretrained_gcg.gif`` (the pretrained GCG driving the loop: top-down
+view beside its camera) to ``--out``. About 3 minutes on a 2-core CPU with the defaults.
 
 Usage::
 
@@ -18,14 +26,20 @@ from __future__ import annotations
 import argparse
 import os
 import time
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
 import gcg_envs
-from gcg_envs.evaluation import evaluate_distance
+from gcg_envs.evaluation import evaluate_distance, evaluate_distance_batched
 from gcg_envs.raycast import CameraRenderer
+
+ENV_ID = "GCGHallway-v0"
+PRETRAINED = Path(__file__).resolve().parents[1] / "docs/results/pretrained/gcg_GCGHallway-v0.zip"
+DEMO_LEARNING_STARTS = 1000  # the settings of record use 20000: too many for a few minutes
 
 
 def open_space_policy(
@@ -51,130 +65,199 @@ def open_space_policy(
     return np.array([np.clip(gain * offset[target], -1.0, 1.0)], dtype=np.float32)
 
 
-def save_picture(path: Path, seed: int) -> None:
-    """Top-down view after 40 scripted steps next to the four stacked camera frames."""
-    import matplotlib
+def load_pretrained(path: Path) -> Any:
+    """The pretrained GCG at ``path``, or SystemExit with what to do when it is missing."""
+    if not path.is_file():
+        raise SystemExit(
+            f"demo: no pretrained model at {path}. The model of record ships with the git "
+            "repository (docs/results/pretrained/gcg_GCGHallway-v0.zip): run the demo from a "
+            "clone, or pass --pretrained PATH to a model saved with GCG.save()."
+        )
+    from gcg_agent import GCG
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    env = gym.make("GCGHallway-v0", render_mode="rgb_array")
-    obs, _ = env.reset(seed=seed)
-    for _ in range(40):
-        obs, _, terminated, truncated, _ = env.step(open_space_policy(obs))
-        if terminated or truncated:
-            break
-    top = env.render()
-    env.close()
-    fig = plt.figure(figsize=(11, 5.2))
-    grid = fig.add_gridspec(4, 2, width_ratios=[1.3, 1])
-    ax = fig.add_subplot(grid[:, 0])
-    ax.imshow(top)
-    ax.set_title("GCGHallway-v0, top-down (rays in yellow)")
-    ax.axis("off")
-    for k in range(4):
-        ax = fig.add_subplot(grid[k, 1])
-        ax.imshow(obs[..., k], cmap="gray", vmin=0, vmax=255)
-        ax.set_title(f"camera frame t-{3 - k} (36x64)", fontsize=9)
-        ax.axis("off")
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    return GCG.load(path, device="cpu")
 
 
-def plot_results(path: Path, results: dict[str, list[float]], train_steps: int) -> None:
+def train_gcg(steps: int, seed: int, num_samples: int | None) -> Any:
+    """GCG with the settings of record, ``learning_starts`` cut to fit ``steps``."""
+    from gcg_agent import GCG
+    from gcg_bench.hyperparams import algo_kwargs
+
+    overrides: dict[str, Any] = {"learning_starts": min(DEMO_LEARNING_STARTS, steps // 2)}
+    if num_samples is not None:
+        overrides["num_samples"] = num_samples
+    kwargs = algo_kwargs("gcg", ENV_ID, overrides)
+    model = GCG(env=gym.make(ENV_ID), seed=seed, device="cpu", **kwargs)
+    return model.learn(steps)
+
+
+def evaluate_gcg(model: Any, episodes: int, seed: int) -> list[float]:
+    """Distances of ``episodes`` deterministic episodes, planned together in one batch."""
+    envs = [gym.make(ENV_ID) for _ in range(episodes)]
+    try:
+        return evaluate_distance_batched(
+            envs, lambda batch: model.predict(batch, deterministic=True)[0], seed
+        )
+    finally:
+        for env in envs:
+            env.close()
+
+
+def plot_results(path: Path, results: dict[str, list[float]]) -> None:
     """Bar chart of the mean distance per policy, with every episode as a dot."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6, 3.6))
+    fig, ax = plt.subplots(figsize=(7.5, 4.0))
     names = list(results)
     means = [float(np.mean(results[n])) for n in names]
-    ax.bar(names, means, color=["#999999", "#6a9fd4", "#d46a6a"][: len(names)])
+    labels = [f"{name}\n{mean:.1f} m" for name, mean in zip(names, means, strict=True)]
+    ax.bar(labels, means, color=["#999999", "#6a9fd4", "#c0392b", "#e8a09a"][: len(names)])
     for i, name in enumerate(names):
         ax.scatter(np.full(len(results[name]), i), results[name], color="k", s=10, zorder=3)
     ax.set_ylabel("distance before collision [m]")
-    ax.set_title(f"GCGHallway-v0: GCG after {train_steps} env steps vs baselines")
+    ax.set_ylim(0, max(40.0, 1.15 * max(max(d) for d in results.values())))
+    episodes = len(next(iter(results.values())))
+    ax.set_title(f"{ENV_ID}: mean distance over {episodes} episodes (dots: each episode)")
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    fig.savefig(path, dpi=90)
     plt.close(fig)
 
 
-def train_gcg(steps: int, seed: int, num_samples: int):
-    """GCG, collision preset (H = 16, each sampled action held 2 steps, as the learning
-    benchmark trains), trained for ``steps`` env steps."""
-    from gcg_agent import GCG
+def animate(
+    path: Path, policy: Callable[[np.ndarray], np.ndarray], frames: int, seed: int, side: int = 264
+) -> float:
+    """A GIF of ``policy`` driving the loop in lifelong mode (after a collision the car backs up
+    and goes on): the top-down view (``side`` px) beside the newest camera frame.
 
-    env = gym.make("GCGHallway-v0")
-    model = GCG(
-        "CnnPolicy",
-        env,
-        num_samples=num_samples,
-        learning_starts=min(1000, steps // 2),
-        gradient_steps=1,
-        learning_rate=3e-4,
-        planner_kwargs={"hold": 2},
-        seed=seed,
-        device="cpu",
+    :return: metres driven forward in the animation.
+    """
+    from PIL import Image, ImageDraw, ImageFont
+
+    from gcg_envs import rendering
+
+    env = gym.make(ENV_ID, render_mode="rgb_array", config={"mode": "lifelong"})
+    obs, info = env.reset(seed=seed)
+    scale = 3  # camera 64 x 36 px -> 192 x 108
+    cam_h, cam_w = obs.shape[0] * scale, obs.shape[1] * scale
+    canvases, collisions = [], 0
+    try:
+        font: Any = ImageFont.load_default(size=13)
+    except TypeError:  # Pillow < 10.1: the small bitmap font
+        font = ImageFont.load_default()
+    for step in range(frames):
+        top = Image.fromarray(env.render()).resize((side, side), Image.Resampling.BOX)
+        camera = Image.fromarray(obs[..., -1]).resize((cam_w, cam_h), Image.Resampling.NEAREST)
+        canvas = Image.new("RGB", (side + cam_w + 16, side), (45, 45, 52))
+        canvas.paste(top, (0, 0))
+        canvas.paste(camera.convert("RGB"), (side + 8, 28))
+        text = ImageDraw.Draw(canvas)
+        text.text((side + 8, 8), "camera (what GCG sees)", fill=(230, 230, 230), font=font)
+        text.text(
+            (side + 8, 28 + cam_h + 12),
+            f"step {step}\n{info.get('distance', 0.0):.1f} m driven\n{collisions} collisions",
+            fill=(230, 230, 230),
+            font=font,
+            spacing=6,
+        )
+        canvases.append(canvas)
+        obs, _, _, _, info = env.step(policy(obs))
+        collisions += bool(info["collision"])
+    env.close()
+    # One palette for every frame (from a few of them, and a patch of each of the renderer's
+    # colours so that the small car keeps its red), so that the GIF stores only what changes.
+    sample = canvases[:: max(1, len(canvases) // 5)][:5]
+    width, height = canvases[0].size
+    strip = Image.new("RGB", (width, height * (len(sample) + 1)))
+    for k, canvas in enumerate(sample):
+        strip.paste(canvas, (0, k * height))
+    colours = (rendering.CAR, rendering.RAY, rendering.OBSTACLE, rendering.WALL, rendering.FLOOR)
+    for k, colour in enumerate(colours):
+        patch = (k * width // len(colours), len(sample) * height, (k + 1) * width // len(colours))
+        strip.paste(colour, (*patch, (len(sample) + 1) * height))
+    palette = strip.quantize(colors=32, method=Image.Quantize.MEDIANCUT)
+    images = [c.quantize(palette=palette, dither=Image.Dither.NONE) for c in canvases]
+    images[0].save(
+        path, save_all=True, append_images=images[1:], duration=100, loop=0, optimize=True
     )
-    return model.learn(steps)
+    return float(info["distance"])
 
 
 def main(argv: list[str] | None = None) -> None:
-    parser = argparse.ArgumentParser(description="GCGHallway-v0 demo")
-    parser.add_argument("--train-steps", type=int, default=4000, help="GCG env steps")
-    parser.add_argument("--num-samples", type=int, default=128, help="GCG planner K")
-    parser.add_argument("--episodes", type=int, default=10)
-    parser.add_argument("--seed", type=int, default=0)
+    parser = argparse.ArgumentParser(description=f"{ENV_ID} demo")
+    parser.add_argument("--train-steps", type=int, default=4000, help="env steps of GCG here")
+    parser.add_argument("--episodes", type=int, default=10, help="evaluation episodes each")
     parser.add_argument("--out", type=Path, default=Path("demo_output"))
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--pretrained", type=Path, default=PRETRAINED, help="a GCG.save() zip")
+    parser.add_argument("--gif-frames", type=int, default=120, help="frames of the animation")
+    parser.add_argument(
+        "--num-samples", type=int, default=None, help="K of the GCG trained here (default 256)"
+    )
     args = parser.parse_args(argv)
-    for name in ("train_steps", "num_samples", "episodes"):
-        if getattr(args, name) < 1:
-            parser.error(
-                f"--{name.replace('_', '-')} must be a positive integer, got {getattr(args, name)}"
-            )
+    for name in ("train_steps", "episodes", "gif_frames", "num_samples"):
+        value = getattr(args, name)
+        if value is not None and value < 1:
+            parser.error(f"--{name.replace('_', '-')} must be a positive integer, got {value}")
     os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+    pretrained = load_pretrained(args.pretrained)  # before training: fail fast if it is missing
     args.out.mkdir(parents=True, exist_ok=True)
+    import torch
 
-    env = gym.make("GCGHallway-v0")
-    rng = np.random.default_rng(args.seed)
+    # One thread, as the figures of record: on a small shared CPU more threads wait on each other.
+    torch.set_num_threads(1)
 
-    def random_policy(obs: np.ndarray) -> np.ndarray:
-        return rng.uniform(-1.0, 1.0, size=1).astype(np.float32)
-
+    learning_starts = min(DEMO_LEARNING_STARTS, args.train_steps // 2)
     print(
-        f"gcg-nav {gcg_envs.__version__}: GCGHallway-v0, training GCG for {args.train_steps} "
-        f"env steps (K = {args.num_samples})...",
+        f"gcg-nav {gcg_envs.__version__}: {ENV_ID}. Training GCG for {args.train_steps} env "
+        f"steps with the settings of record (gcg_bench/hyperparams/gcg.yml), except "
+        f"learning_starts = {learning_starts} instead of 20000 so that it learns within the "
+        "demo's few minutes...",
         flush=True,
     )
     start = time.perf_counter()
     model = train_gcg(args.train_steps, args.seed, args.num_samples)
-    print(f"  trained in {time.perf_counter() - start:.0f} s")
+    print(f"  trained in {time.perf_counter() - start:.0f} s", flush=True)
 
-    def gcg_policy(obs: np.ndarray) -> np.ndarray:
-        return model.predict(obs, deterministic=True)[0]
-
-    print(f"evaluating, {args.episodes} episodes per policy (500 m cap):")
+    rng = np.random.default_rng(args.seed)
+    env = gym.make(ENV_ID)
+    seed = 1000 + args.seed
+    policies: dict[str, Callable[[], list[float]]] = {
+        "random": lambda: evaluate_distance(
+            env, lambda obs: rng.uniform(-1.0, 1.0, size=1).astype(np.float32), args.episodes, seed
+        ),
+        "scripted": lambda: evaluate_distance(env, open_space_policy, args.episodes, seed),
+        "GCG, pretrained\n(50k steps)": lambda: evaluate_gcg(pretrained, args.episodes, seed),
+        f"GCG, this demo\n({args.train_steps} steps)": lambda: evaluate_gcg(
+            model, args.episodes, seed
+        ),
+    }
+    print(f"evaluating, {args.episodes} episodes per policy (500 m cap):", flush=True)
     results: dict[str, list[float]] = {}
-    for name, policy in (
-        ("random", random_policy),
-        ("scripted", open_space_policy),
-        ("GCG", gcg_policy),
-    ):
+    for name, run in policies.items():
         start = time.perf_counter()
-        results[name] = evaluate_distance(env, policy, args.episodes, seed=1000 + args.seed)
+        results[name] = run()
+        label = name.replace("\n", " ")
         print(
-            f"  {name:>9}: {np.mean(results[name]):6.1f} m mean distance before collision "
+            f"  {label + ':':<30} {np.mean(results[name]):6.1f} m mean distance before collision "
             f"(per episode: {', '.join(f'{d:.0f}' for d in results[name])}) "
-            f"[{time.perf_counter() - start:.1f} s]"
+            f"[{time.perf_counter() - start:.1f} s]",
+            flush=True,
         )
+    env.close()
     plot = args.out / "results.png"
-    plot_results(plot, results, args.train_steps)
-    picture = args.out / "hallway.png"
-    save_picture(picture, args.seed)
-    print(f"  plot: {plot}\n  picture: {picture}")
+    plot_results(plot, results)
+    gif = args.out / "pretrained_gcg.gif"
+    start = time.perf_counter()
+    driven = animate(
+        gif, lambda obs: pretrained.predict(obs, deterministic=True)[0], args.gif_frames, seed
+    )
+    print(
+        f"  plot: {plot}\n  animation: {gif} ({args.gif_frames} frames, the pretrained GCG "
+        f"drives {driven:.0f} m) [{time.perf_counter() - start:.1f} s]"
+    )
 
 
 if __name__ == "__main__":

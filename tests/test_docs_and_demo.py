@@ -32,7 +32,7 @@ def test_readme_lists_every_env_id():
         assert f"`{env_id}`" in readme
 
 
-def test_demo_runs_and_saves_a_picture(tmp_path):
+def test_demo_runs_and_writes_the_plot_and_the_animation(tmp_path):
     result = subprocess.run(
         [
             sys.executable,
@@ -42,6 +42,8 @@ def test_demo_runs_and_saves_a_picture(tmp_path):
             "--train-steps",
             "60",
             "--num-samples",
+            "8",
+            "--gif-frames",
             "8",
             "--out",
             str(tmp_path),
@@ -53,9 +55,37 @@ def test_demo_runs_and_saves_a_picture(tmp_path):
     )
     assert result.returncode == 0, result.stderr
     assert "mean distance before collision" in result.stdout
-    assert "GCG:" in result.stdout and "random:" in result.stdout
-    for name in ("hallway.png", "results.png"):
-        assert (tmp_path / name).stat().st_size > 1000
+    for name in ("random:", "scripted:", "GCG, pretrained (50k steps):", "GCG, this demo"):
+        assert name in result.stdout
+    assert "learning_starts = 30 instead of 20000" in result.stdout
+    assert (tmp_path / "results.png").stat().st_size > 1000
+    from PIL import Image
+
+    with Image.open(tmp_path / "pretrained_gcg.gif") as gif:
+        assert gif.format == "GIF" and gif.n_frames == 8
+
+
+def test_demo_without_the_pretrained_model_says_where_it_belongs(tmp_path):
+    missing = tmp_path / "missing.zip"
+    result = subprocess.run(
+        [sys.executable, str(ROOT / "examples" / "demo.py"), "--pretrained", str(missing)],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd=tmp_path,
+        env={**os.environ, "SDL_VIDEODRIVER": "dummy"},
+    )
+    assert result.returncode != 0
+    assert f"no pretrained model at {missing}" in result.stderr
+    assert "docs/results/pretrained/gcg_GCGHallway-v0.zip" in result.stderr
+    assert "Training" not in result.stdout  # it stops before spending minutes on training
+    assert not (tmp_path / "demo_output").exists()
+
+
+def test_readme_images_are_small():
+    for name in ("demo_results.png", "demo_pretrained_gcg.gif"):
+        size = (ROOT / "docs" / "img" / name).stat().st_size
+        assert 1000 < size < 400_000, f"docs/img/{name}: {size} bytes"
 
 
 def test_relative_links_in_the_docs_point_to_files():
