@@ -192,7 +192,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--out", type=Path, default=Path("demo_output"))
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--pretrained", type=Path, default=PRETRAINED, help="a GCG.save() zip")
-    parser.add_argument("--gif-frames", type=int, default=120, help="frames of the animation")
+    parser.add_argument("--gif-frames", type=int, default=100, help="frames of the animation")
     parser.add_argument(
         "--num-samples", type=int, default=None, help="K of the GCG trained here (default 256)"
     )
