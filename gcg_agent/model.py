@@ -168,7 +168,12 @@ class GCGModel(nn.Module):
 
     @th.no_grad()
     def rollout(
-        self, state: State, actions: th.Tensor, scales: th.Tensor | None, values: bool
+        self,
+        state: State,
+        actions: th.Tensor,
+        scales: th.Tensor | None,
+        values: bool,
+        chunk: int = 1024,
     ) -> tuple[th.Tensor, th.Tensor | None]:
         """Planning forward: collision logit samples and the first member's b-hat.
 
@@ -177,17 +182,25 @@ class GCGModel(nn.Module):
         :param actions: candidate sequences (n, H, A) in the model's action format.
         :param scales: dropout scales from :meth:`dropout_scales`, or None (no dropout).
         :param values: also return b-hat (value presets have one member).
+        :param chunk: sequences per LSTM call: blocks of about a thousand keep the gates in
+            cache (docs/benchmarks.md, planner latency); a row's outputs do not depend on it.
         :return: logits (B M, n, H) and b_hat (n, H) or None.
         """
         n = actions.shape[0]
         samples, b_hat = [], None
         for i, member in enumerate(self._members):
             h0, c0 = (s[i].expand(n, -1) for s in state)
-            out = member.core(h0, c0, actions)
-            if scales is None:
-                samples.append(member.y_head(out)[..., 0][None])
-            else:
-                samples.append(member.dropout_logits(out, scales[i]))
-            if values and i == 0:
-                b_hat = member.b_head(out)[..., 0]
+            logits, b_parts = [], []
+            for start in range(0, n, chunk):
+                rows = slice(start, start + chunk)
+                out = member.core(h0[rows], c0[rows], actions[rows])
+                if scales is None:
+                    logits.append(member.y_head(out)[..., 0][None])
+                else:
+                    logits.append(member.dropout_logits(out, scales[i]))
+                if values and i == 0:
+                    b_parts.append(member.b_head(out)[..., 0])
+            samples.append(th.cat(logits, dim=1))
+            if b_parts:
+                b_hat = th.cat(b_parts)
         return th.cat(samples), b_hat
