@@ -183,7 +183,8 @@ class GCGModel(nn.Module):
         :param scales: dropout scales from :meth:`dropout_scales`, or None (no dropout).
         :param values: also return b-hat (value presets have one member).
         :param chunk: sequences per LSTM call: blocks of about a thousand keep the gates in
-            cache (docs/benchmarks.md, planner latency); a row's outputs do not depend on it.
+            cache (docs/benchmarks.md, planner latency); a row's outputs do not depend on it
+            beyond float rounding.
         :return: logits (B M, n, H) and b_hat (n, H) or None.
         """
         n = actions.shape[0]

@@ -106,6 +106,18 @@ def test_planning_rollout_equals_the_training_forward(env_id, members):
         assert not th.allclose(y_ref[0], y_ref[1])
 
 
+def test_a_rows_planning_outputs_do_not_depend_on_the_block_size():
+    """The rollout scores sequences in blocks; every block size gives the same numbers (bitwise
+    on the CPUs seen so far; allowed here to differ by float rounding)."""
+    policy, state, actions, _ = encoded("GCGHallway-v0", 300, 1, ensemble_size=2)
+    whole = policy.model.rollout(state, actions, None, values=True, chunk=300)
+    for chunk in (1, 7, 128):
+        logits, b_hat = policy.model.rollout(state, actions, None, values=True, chunk=chunk)
+        assert b_hat is not None and whole[1] is not None
+        th.testing.assert_close(logits, whole[0], rtol=0, atol=1e-6)
+        th.testing.assert_close(b_hat, whole[1], rtol=0, atol=1e-6)
+
+
 def test_discrete_actions_enter_as_one_hot_vectors():
     policy, _, actions, _ = encoded("GCGHallwayDiscrete-v0", 5)
     net = policy.model.members[0]
