@@ -94,7 +94,7 @@ def test_uncertainty_algos_run_on_the_speed_env(tmp_path):
 
     path = result_path(tmp_path, "GCGHallway-v0-speed", "gcg-uncertain", 0).with_suffix(".zip")
     model = GCG.load(path)
-    assert model.risk_lambda == 1.0 and model.policy.cost.speed_range == (0.5, 4.0)
+    assert model.risk_lambda == 1.0 and model.policy.objective.speed_cost.speed_range == (0.5, 4.0)
 
 
 def test_resume_after_the_run_is_killed(tmp_path):
