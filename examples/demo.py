@@ -209,12 +209,15 @@ def main(argv: list[str] | None = None) -> None:
     # One thread, as the figures of record: on a small shared CPU more threads wait on each other.
     torch.set_num_threads(1)
 
+    from gcg_bench.hyperparams import algo_kwargs
+
     learning_starts = min(DEMO_LEARNING_STARTS, args.train_steps // 2)
+    of_record = algo_kwargs("gcg", ENV_ID)["learning_starts"]
     print(
         f"gcg-nav {gcg_envs.__version__}: {ENV_ID}. Training GCG for {args.train_steps} env "
         f"steps with the settings of record (gcg_bench/hyperparams/gcg.yml), except "
-        f"learning_starts = {learning_starts} instead of 20000 so that it learns within the "
-        "demo's few minutes...",
+        f"learning_starts = {learning_starts} instead of {of_record} so that it learns within "
+        "the demo's few minutes...",
         flush=True,
     )
     start = time.perf_counter()
