@@ -62,6 +62,19 @@ class Group:
                     row[i] = hits.mean()
         return out
 
+    def collision_speeds_after_warmup(self) -> np.ndarray:
+        """[m/s] Per seed, the mean speed of its training collisions after the random warm-up
+        (env steps > the run's ``learning_starts``, 0 when it has none), shape (seeds,); NaN
+        where a seed did not collide after it."""
+        out = np.full(len(self.runs), np.nan)
+        for i, run in enumerate(self.runs):
+            start = run.get("hyperparams", {}).get("learning_starts", 0)
+            speeds = np.asarray(run["collision_speeds"], dtype=float)
+            after = (np.asarray(run["collision_steps"]) > start) & np.isfinite(speeds)
+            if after.any():
+                out[i] = speeds[after].mean()
+        return out
+
     def training_speeds(self) -> np.ndarray:
         """[m/s] Per seed, the mean training speed between the shared eval points, shape
         (seeds, len(steps)); NaN where a run did not record it."""
@@ -126,7 +139,7 @@ def write_report(root: Path, results: list[dict[str, Any]], reference_algo: str 
         "",
         f"![Mean training speed and collision speed between eval points]({TRAINING_SPEED_PNG})",
         "",
-        *_speed_tables(groups, envs, algos),
+        *_speed_tables(groups, envs, algos, reference_algo),
         *_notes(groups),
     ]
     path = root / "report.md"
@@ -196,8 +209,9 @@ _COLUMNS = (
     "IQM [m]",
     "mean [m]",
     "95% CI of IQM [m]",
+    "per seed [m]",
     "wall-clock / run [min]",
-    "train collisions (mean)",
+    "train collisions / 1000 steps",
     "collision speed [m/s]",
 )
 
@@ -226,8 +240,9 @@ def _row(groups: dict[tuple[str, str], Group], envs: list[str], algo: str, ref: 
         f"{iqm(pooled):.1f}" if pooled.size else "n/a",
         f"{pooled.mean():.1f}" if pooled.size else "n/a",
         _fmt_ci(bootstrap_ci, scores),
+        ", ".join(f"{v:.1f}" for v in pooled),
         f"{np.mean([r['wall_clock_s'] for r in runs]) / 60:.1f}",
-        f"{np.mean([r['train_collisions'] for r in runs]):.1f}",
+        f"{np.mean([1000 * r['train_collisions'] / r['steps'] for r in runs]):.1f}",
         f"{speeds.mean():.2f}" if speeds.size else "—",
     ]
     x, y = [p[0].final for p in pairs], [p[1].final for p in pairs]
@@ -276,10 +291,10 @@ def _tables(
 
 
 def _speed_tables(
-    groups: dict[tuple[str, str], Group], envs: list[str], algos: list[str]
+    groups: dict[tuple[str, str], Group], envs: list[str], algos: list[str], ref: str
 ) -> list[str]:
     """Per env whose speeds vary (speed actions): mean across seeds of the collision speed and
-    the training speed in each interval between eval points."""
+    the training speed in each interval between eval points, then the speeds after warm-up."""
     lines: list[str] = []
     for env in envs:
         present = [
@@ -312,8 +327,47 @@ def _speed_tables(
                     for s in steps
                 ]
                 lines.append(f"| {g.algo} | {label} | " + " | ".join(cells) + " |")
-        lines.append("")
+        lines += ["", *_warmup_speed_table(env, present, ref)]
     return lines
+
+
+def _warmup_speed_table(env: str, present: list[Group], ref: str) -> list[str]:
+    """Per algo: the training collision speed after the random warm-up and the driving speed of
+    the last eval interval, each the mean across seeds with its 95% bootstrap CI and per-seed
+    values, and P(ref collides slower than algo) on the per-seed collision speeds."""
+    by_algo = {g.algo: g.collision_speeds_after_warmup() for g in present}
+    reference = by_algo.get(ref)
+    lines = [
+        f"### {env}: speeds after the random warm-up (env steps > learning_starts)",
+        "",
+        f"Collision speed = a seed's mean speed at its training collisions after warm-up; "
+        f"driving speed = its mean training speed in the last eval interval. Means across seeds "
+        f"with 95% bootstrap CIs; P({ref} slower) = probability that a {ref} seed's collision "
+        "speed is below an algo seed's.",
+        "",
+        "| algo | collision speed [m/s] [95% CI] | per seed | driving speed, last interval "
+        f"[m/s] [95% CI] | per seed | P({ref} slower) [95% CI] |",
+        "|---|---|---|---|---|---|",
+    ]
+    for g in present:
+        cells = [g.algo]
+        for values in (by_algo[g.algo], g.training_speeds()[:, -1]):
+            finite = values[np.isfinite(values)]
+            mean = f"{finite.mean():.2f} " if finite.size else "— "
+            cells += [
+                mean + _fmt_ci(bootstrap_ci, [finite], np.mean, decimals=2),
+                ", ".join("—" if not np.isfinite(v) else f"{v:.2f}" for v in values),
+            ]
+        if reference is None or g.algo == ref:
+            cells.append("—")
+        else:
+            x = [by_algo[g.algo][np.isfinite(by_algo[g.algo])]]
+            y = [reference[np.isfinite(reference)]]
+            ci = _fmt_ci(probability_of_improvement_ci, x, y, decimals=2)
+            p = f"{probability_of_improvement(x, y):.2f} " if x[0].size and y[0].size else ""
+            cells.append(p + ci)
+        lines.append("| " + " | ".join(cells) + " |")
+    return [*lines, ""]
 
 
 def _nanmean_columns(values: np.ndarray) -> np.ndarray:

@@ -199,7 +199,8 @@ def test_write_report_tables_plots_and_header(tmp_path):
     assert dqn_a[-1] == "1.00 [1.00, 1.00]"
     low, high = (float(v) for v in dqn_a[4].strip("[]").split(","))
     assert 1.0 <= low < 2.0 < high <= 3.0
-    assert dqn_a[5:8] == ["10.0", "3.0", "1.72"]  # minutes; (2+3+4)/3; pooled speeds 15.5/9
+    # per seed; minutes; (2+3+4)/3 collisions in 3000 steps; pooled speeds 15.5/9
+    assert dqn_a[5:9] == ["1.0, 2.0, 3.0", "10.0", "1.0", "1.72"]
 
     dqn_b = table_row(report, "EnvB-v0", "dqn")
     assert dqn_b[2:4] == ["42.0", "42.0"]
@@ -256,3 +257,25 @@ def test_no_speed_table_when_every_collision_has_the_same_speed(tmp_path):
     for r in runs:
         r["collision_speeds"] = [2.0] * len(r["collision_steps"])
     assert "speed per eval interval" not in write_report(tmp_path, runs).read_text()
+
+
+def test_speeds_after_warmup_against_hand_computed_means(tmp_path):
+    runs = []
+    for algo, speeds in (("gcg-uncertain", [1.0, 2.0, 3.0]), ("gcg-speed", [4.0, 5.0, 6.0])):
+        for seed in range(2):
+            run = make_run("EnvS-v0", algo, seed, 10.0)
+            run["hyperparams"] = {"learning_starts": 1000}
+            run["collision_steps"] = [500, 1000, 1500, 2600]  # the first two in the warm-up
+            run["collision_speeds"] = [9.0, 9.0, speeds[seed], speeds[seed + 1]]
+            runs.append(run)
+    group = group_results(runs)["EnvS-v0", "gcg-uncertain"]
+    np.testing.assert_allclose(group.collision_speeds_after_warmup(), [1.5, 2.5])
+    report = write_report(tmp_path, runs, reference_algo="gcg-uncertain").read_text()
+    section = "EnvS-v0: speeds after the random warm-up"
+    uncertain = table_row(report, section, "gcg-uncertain")
+    speed = table_row(report, section, "gcg-speed")
+    assert uncertain[1].startswith("2.00 [1.50, 2.50]") and uncertain[2] == "1.50, 2.50"
+    assert speed[1].startswith("5.00 [4.50, 5.50]") and speed[2] == "4.50, 5.50"
+    assert uncertain[4] == "2.00, 3.00"  # driving speed of the last interval, per seed
+    assert uncertain[-1] == "—"
+    assert speed[-1] == "1.00 [1.00, 1.00]"  # every gcg-uncertain seed collides slower
