@@ -14,9 +14,15 @@ default:
   learning_starts: 1000
   buffer_size: 100000
 # Discrete actions explore like dqn.yml at a 50k budget: epsilon 1 -> 0.01 over the first 10k
-# steps (GCG's own default is 1 -> 0.1 -> 0.01 at 0, 25k, 50k).
+# steps (GCG's own default is 1 -> 0.1 -> 0.01 at 0, 25k, 50k). On GCGHallwayDiscrete-v0 the
+# settings of record of GCGHallway-v0 were chosen over `default` on seeds 1000-1001
+# (docs/benchmarks.md, "Hyperparameters of the comparison"): 20000 uniformly random steps (so
+# epsilon is 0.01 once planning starts), each sampled action held 2 steps, weight average tau 0.001.
 GCGHallwayDiscrete-v0:
   exploration_schedule: [[0, 1.0], [10000, 0.01]]
+  learning_starts: 20000
+  planner_kwargs: {hold: 2}
+  average_tau: 0.001
 highway-fast-v0:
   exploration_schedule: [[0, 1.0], [10000, 0.01]]
 # The settings of record, behind the learning curve of record in docs/benchmarks.md

@@ -113,6 +113,17 @@ def test_algo_kwargs_give_the_settings_of_record_for_gcg_on_the_hallway():
         hp.algo_kwargs("sac", "GCGHallway-v0")
 
 
+@pytest.mark.parametrize("env_id", ["GCGHallwayDiscrete-v0", "highway-fast-v0"])
+def test_the_gcg_presets_share_their_settings_on_the_comparison_envs(env_id):
+    """gcg, gcg-double-q and gcg-nstep differ only in the graph (the preset) where they are
+    compared; on GCGHallwayDiscrete-v0 those are the settings of record of GCGHallway-v0."""
+    settings = [hp.load_hyperparams(a, env_id) for a in ("gcg", "gcg-double-q", "gcg-nstep")]
+    assert settings[0] == settings[1] == settings[2]
+    if env_id == "GCGHallwayDiscrete-v0":
+        record = hp.load_hyperparams("gcg", "GCGHallway-v0")
+        assert {k: settings[0][k] for k in record} == record
+
+
 def test_algo_kwargs_build_the_algorithm_as_the_readme_does():
     from gcg_agent import GCG
 
