@@ -15,5 +15,9 @@ default:
   exploration_fraction: 0.2
   exploration_final_eps: 0.01
   optimize_memory_usage: false
-GCGHallwayDiscrete-v0: {}
+# GCGHallwayDiscrete-v0: one gradient step per env step (as GCG takes), chosen over `default`,
+# lr 5e-4 and target update 250 with exploration 0.1 on seeds 1000-1001 (docs/benchmarks.md,
+# "Hyperparameters of the comparison").
+GCGHallwayDiscrete-v0:
+  train_freq: 1
 highway-fast-v0: {}
