@@ -11,14 +11,14 @@ default:
   clip_range: 0.1
   ent_coef: 0.01
   vf_coef: 0.5
-# GCGHallwayDiscrete-v0: one env with 512-step rollouts (about 98 updates in 50k steps, against
-# 48 for 8 x 128), chosen over `default` and two 4-env settings on seeds 1000-1001
-# (docs/benchmarks.md, "Hyperparameters of the comparison").
-GCGHallwayDiscrete-v0:
+# GCGHallwayDiscrete-v0 and GCGHallway-v0: one env with 512-step rollouts (about 98 updates in
+# 50k steps, against 49 for 8 x 128), chosen on each env over `default` and two 4-env settings on
+# seeds 1000-1001 (docs/benchmarks.md, "Hyperparameters of the comparison").
+GCGHallwayDiscrete-v0: &one_env
   n_envs: 1
   n_steps: 512
   batch_size: 64
   n_epochs: 10
   learning_rate: 3.0e-4
-GCGHallway-v0: {}
+GCGHallway-v0: *one_env
 highway-fast-v0: {}
