@@ -16,5 +16,8 @@ default:
   exploration_fraction: 0.2
   exploration_final_eps: 0.01
   optimize_memory_usage: false
-GCGHallwayDiscrete-v0: {}
+# GCGHallwayDiscrete-v0: lr 5e-4, chosen over `default`, train_freq 1 and target update 250 with
+# exploration 0.1 on seeds 1000-1001 (docs/benchmarks.md, "Hyperparameters of the comparison").
+GCGHallwayDiscrete-v0:
+  learning_rate: 5.0e-4
 highway-fast-v0: {}
