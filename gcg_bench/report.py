@@ -340,8 +340,8 @@ def _warmup_speed_table(env: str, present: list[Group], ref: str) -> list[str]:
     lines = [
         f"### {env}: speeds after the random warm-up (env steps > learning_starts)",
         "",
-        f"Collision speed = a seed's mean speed at its training collisions after warm-up; "
-        f"driving speed = its mean training speed in the last eval interval. Means across seeds "
+        "Collision speed = a seed's mean speed at its training collisions after warm-up; "
+        "driving speed = its mean training speed in the last eval interval. Means across seeds "
         f"with 95% bootstrap CIs; P({ref} slower) = probability that a {ref} seed's collision "
         "speed is below an algo seed's.",
         "",
