@@ -16,11 +16,11 @@ default:
 # steps (GCG's own default is 1 -> 0.1 -> 0.01 at 0, 25k, 50k). On GCGHallwayDiscrete-v0 the
 # settings of record of GCGHallway-v0 were chosen over `default` on seeds 1000-1001
 # (docs/benchmarks.md, "Hyperparameters of the comparison"): 20000 uniformly random steps (so
-# epsilon is 0.01 once planning starts), each sampled action held 2 steps, weight average tau 0.001.
+# epsilon is 0.01 once planning starts) and weight average tau 0.001. Their third, holding each
+# sampled action 2 steps, has no meaning for a plan of H = 1 step, so this preset keeps hold 1.
 GCGHallwayDiscrete-v0:
   exploration_schedule: [[0, 1.0], [10000, 0.01]]
   learning_starts: 20000
-  planner_kwargs: {hold: 2}
   average_tau: 0.001
 highway-fast-v0:
   exploration_schedule: [[0, 1.0], [10000, 0.01]]

@@ -18,6 +18,19 @@ def test_every_hyperparameter_file_loads_for_every_supported_env(algo):
             assert params["policy"] == "CnnPolicy" and params["n_envs"] >= 1
 
 
+@pytest.mark.parametrize("algo", sorted(ALGOS))
+def test_every_algorithm_builds_from_its_hyperparameters_on_the_hallways(algo):
+    """The constructor accepts each hallway section as written (a setting that a preset rejects,
+    such as a planner hold longer than its horizon, fails here rather than in a sweep)."""
+    for env_id in ("GCGHallwayDiscrete-v0", "GCGHallway-v0"):
+        if ENVS[env_id].actions not in ALGOS[algo].actions:
+            continue
+        env = make_env(env_id)
+        kwargs = hp.algo_kwargs(algo, env_id, {"buffer_size": 100} if algo != "ppo" else None)
+        ALGOS[algo].load_class()(env=env, device="cpu", **kwargs)
+        env.close()
+
+
 def test_env_sections_override_the_default_and_set_overrides_both(tmp_path, monkeypatch):
     (tmp_path / "gcg.yml").write_text(
         yaml.safe_dump({"default": {"num_samples": 64, "batch_size": 8}, "X-v0": {"batch_size": 4}})
@@ -118,7 +131,10 @@ def test_the_gcg_presets_share_their_settings_on_the_comparison_envs(env_id):
     """gcg, gcg-double-q and gcg-nstep differ only in the graph (the preset) where they are
     compared; on GCGHallwayDiscrete-v0 those are the settings of record of GCGHallway-v0."""
     settings = [hp.load_hyperparams(a, env_id) for a in ("gcg", "gcg-double-q", "gcg-nstep")]
-    assert settings[0] == settings[1] == settings[2]
+    assert settings[0] == settings[2]
+    # A plan of H = 1 step has nothing to hold: double Q keeps hold 1 and shares the rest.
+    held = {k: v for k, v in settings[0].items() if k != "planner_kwargs"}
+    assert settings[1] == held
     if env_id == "GCGHallwayDiscrete-v0":
         record = hp.load_hyperparams("gcg", "GCGHallway-v0")
         assert {k: settings[0][k] for k in record} == record
