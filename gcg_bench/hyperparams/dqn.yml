@@ -20,4 +20,18 @@ default:
 # "Hyperparameters of the comparison").
 GCGHallwayDiscrete-v0:
   train_freq: 1
-highway-fast-v0: {}
+# highway-fast-v0 (not tuned here, the rule fixed before any run): highway-env's own SB3 DQN
+# settings for its grayscale images (its scripts/sb3_highway_dqn_cnn.py), which explore over
+# the first 70% of the budget; GCG and PPO follow the same rule (docs/benchmarks.md,
+# "Hyperparameters of the comparison").
+highway-fast-v0:
+  learning_rate: 5.0e-4
+  buffer_size: 15000
+  learning_starts: 200
+  batch_size: 32
+  gamma: 0.8
+  train_freq: 1
+  gradient_steps: 1
+  target_update_interval: 50
+  exploration_fraction: 0.7
+  exploration_final_eps: 0.05

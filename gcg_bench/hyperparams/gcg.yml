@@ -23,8 +23,12 @@ GCGHallwayDiscrete-v0:
   learning_starts: 20000
   planner_kwargs: {hold: 2}
   average_tau: 0.001
+# highway-fast-v0 (not tuned here): explores as dqn.yml's highway section (highway-env's own
+# SB3 DQN settings) does at the comparison's 15k steps: from step 200, epsilon 1 -> 0.05 over
+# the first 10500 steps (70%).
 highway-fast-v0:
-  exploration_schedule: [[0, 1.0], [10000, 0.01]]
+  learning_starts: 200
+  exploration_schedule: [[0, 1.0], [10500, 0.05]]
 # The settings of record, behind the learning curve of record in docs/benchmarks.md
 # (`gcg-bench run --algos gcg --envs GCGHallway-v0 --steps 50000`): uniformly random actions for
 # the first 20000 steps, random shooting that holds each sampled action for 2 steps, and

@@ -21,4 +21,15 @@ GCGHallwayDiscrete-v0: &one_env
   n_epochs: 10
   learning_rate: 3.0e-4
 GCGHallway-v0: *one_env
-highway-fast-v0: {}
+# highway-fast-v0 (not tuned here): highway-env's own SB3 PPO settings (its
+# scripts/sb3_highway_ppo.py: 6 envs x 128 steps, batch 64, 10 epochs, lr 5e-4, gamma 0.8, and
+# SB3's clip range 0.2 and no entropy bonus).
+highway-fast-v0:
+  n_envs: 6
+  n_steps: 128
+  batch_size: 64
+  n_epochs: 10
+  learning_rate: 5.0e-4
+  gamma: 0.8
+  clip_range: 0.2
+  ent_coef: 0.0
