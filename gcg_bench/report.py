@@ -10,6 +10,7 @@ see :mod:`gcg_bench.stats`.
 from __future__ import annotations
 
 import json
+import re
 from collections import defaultdict
 from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
@@ -169,6 +170,22 @@ def _dict_summary(dicts: Iterable[dict[str, Any]], sep: str) -> str:
     return ", ".join(f"{k}{sep}{_joined(d.get(k) for d in dicts)}" for k in keys) or "n/a"
 
 
+def _commands(results: list[dict[str, Any]]) -> list[str]:
+    """The runs' commands, those that differ only in ``--seeds`` merged into one that names
+    all their seeds (``--seeds 10, ... --seeds 11,`` -> ``--seeds 10,11``; one seed keeps its
+    comma, since ``--seeds 10`` means seeds 0-9)."""
+    seeds: dict[str, set[int]] = {}
+    for r in results:
+        command = r.get("command") or "n/a"
+        seeds.setdefault(re.sub(r"--seeds \S+", "--seeds {}", command), set()).add(r["seed"])
+    return [
+        c.format(",".join(map(str, sorted(s))) + ("," if len(s) == 1 else ""))
+        if "--seeds {}" in c
+        else c
+        for c, s in seeds.items()
+    ]
+
+
 def _header(
     results: list[dict[str, Any]], envs: list[str], algos: list[str], ref: str
 ) -> list[str]:
@@ -182,7 +199,7 @@ def _header(
             lines.append(f"- {label} ({len(vals)} distinct):")
             lines.extend(f"  - {fmt(v)}" for v in vals)
 
-    field("Command", (r.get("command") for r in results), lambda c: f"`{c}`")
+    field("Command", _commands(results), lambda c: f"`{c}`")
     field("Machine", (r.get("machine") for r in results))
     field("Date", (r.get("date") for r in results))
     field("Budget", (r.get("steps") for r in results), lambda s: f"{s} env steps per run")

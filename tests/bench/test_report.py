@@ -223,6 +223,25 @@ def test_write_report_tables_plots_and_header(tmp_path):
     assert "## Notes" not in report  # curves all aligned
 
 
+def test_the_header_merges_commands_that_differ_only_in_their_seeds(tmp_path):
+    results = synthetic_results()
+    for r in results:
+        r["command"] = f"gcg-bench run --algos {r['algo']} --envs {r['env']} --seeds {r['seed']},"
+    alone, plain = results[0], results[1]
+    alone["command"] += " --steps 9"  # the only run of its command: one seed, comma kept
+    plain["command"] = "gcg-bench run --steps 3000"  # no --seeds: kept as it is
+    report = write_report(tmp_path, results, reference_algo="gcg").read_text()
+    assert "- Command (6 distinct):" in report  # 2 algos x 2 envs, and the two above
+    assert f"`gcg-bench run --algos {alone['algo']} --envs {alone['env']} --seeds " in report
+    assert f"--seeds {alone['seed']}, --steps 9`" in report
+    assert "`gcg-bench run --steps 3000`" in report
+    for env in ("EnvA-v0", "EnvB-v0"):
+        for algo in ("gcg", "dqn"):
+            seeds = [r["seed"] for r in results[2:] if (r["env"], r["algo"]) == (env, algo)]
+            listed = ",".join(map(str, sorted(seeds))) + ("," if len(seeds) == 1 else "")
+            assert f"`gcg-bench run --algos {algo} --envs {env} --seeds {listed}`" in report
+
+
 def test_write_report_single_env_other_reference_and_dropped_points(tmp_path):
     runs = [make_run("EnvA-v0", "dqn", s, f) for s, f in enumerate([1.0, 2.0, 3.0, 4.0, 100.0])]
     runs[0] = make_run("EnvA-v0", "dqn", 0, 1.0, steps=[1000, 1500, 2000, 3000])
