@@ -2,7 +2,8 @@
 # collision models with dropout 0.1 kept on for M = 10 passes when planning; the planner minimises
 # C = C_task + risk * C_coll(v) with the risk-averse risk = sigmoid(E[f] + lambda_STD * std(f)).
 # Speed-dependent cost: per step task_weight * (v - target)^2 + risk * collision_weight * v^2,
-# v [m/s] from the env's speed_range (GCGHallway-v0-speed: 0.5 to 4 m/s), target = the top speed.
+# v [m/s] from the env's speed_range (GCGHallway-v0-speed: 0.5 to 4, GCGForest3D-v0: 0.5 to 3
+# m/s), target = the top speed.
 # Otherwise gcg.yml's budget-fitting settings (K = 256, 1 gradient step per env step, lr 3e-4).
 # Runner keys: policy, n_envs. Every other key is a GCG constructor argument.
 default:
