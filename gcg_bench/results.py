@@ -92,14 +92,25 @@ def atomic_write_json(path: Path, data: Any, indent: int = 1) -> None:
 
 
 def machine() -> str:
-    """This machine in one line, for result files and the docs: processor, cores, OS, Python."""
+    """This machine in one line, for result files and the docs.
+
+    Processor with the vector instruction set torch's CPU kernels use (cloud VMs often name only
+    the vendor, and an AVX2 and an AVX-512 machine of one name differ in speed), cores, OS, Python:
+    ``"AMD EPYC (AVX2), 2 cores, Linux, Python 3.11.7"``.
+    """
+    import torch  # here, not at the top: the result files' readers do not need it
+
     cpu = platform.processor() or platform.machine()
     try:
         with open("/proc/cpuinfo") as f:
             cpu = next(line.split(":", 1)[1].strip() for line in f if line.startswith("model name"))
     except (OSError, StopIteration):
         pass
-    return f"{cpu}, {os.cpu_count()} cores, {platform.system()}, Python {platform.python_version()}"
+    simd = torch.backends.cpu.get_cpu_capability()
+    return (
+        f"{cpu} ({simd}), {os.cpu_count()} cores, {platform.system()}, "
+        f"Python {platform.python_version()}"
+    )
 
 
 def replace_dir(tmp: Path, final: Path) -> None:

@@ -11,6 +11,7 @@ import time
 from pathlib import Path
 
 import pytest
+import torch
 
 from gcg_bench.cli import main
 from gcg_bench.results import CorruptResultError, load_results, result_path
@@ -47,6 +48,7 @@ def test_two_algos_two_seeds_run_skip_and_report(tmp_path, capsys):
     args = ["--algos", "gcg,dqn", "--seeds", "2", "--steps", "120", "--eval-every", "60"]
     assert _run(tmp_path, *args, *DQN, "--workers", "2") == 0
     results = load_results(tmp_path)
+    cpu_kind = torch.backends.cpu.get_cpu_capability()
     assert [(r["algo"], r["seed"]) for r in results] == [
         ("dqn", 0), ("dqn", 1), ("gcg", 0), ("gcg", 1)
     ]  # fmt: skip
@@ -58,6 +60,7 @@ def test_two_algos_two_seeds_run_skip_and_report(tmp_path, capsys):
         assert all(0 < s <= 120 for s in r["collision_steps"])
         assert all(0 < p["train_mean_speed"] <= 2.0 + 1e-9 for p in r["curve"])  # 2 m/s car
         assert r["versions"]["stable-baselines3"] and r["command"].startswith("gcg-bench")
+        assert r["machine"].split(",")[0].endswith(f"({cpu_kind})")  # e.g. "AMD EPYC (AVX2)"
     assert results[2]["hyperparams"]["num_samples"] == 8  # --set reached the run
     from gcg_agent import GCG
 
