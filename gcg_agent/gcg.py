@@ -28,6 +28,24 @@ _NO_VEC_NORMALIZE = (
     "from; normalise inside the env (a gymnasium ObservationWrapper) instead"
 )
 
+#: GCG's argument behind each policy argument that GCG sets itself.
+_POLICY_SETTING_ARGS = {
+    "horizon": "horizon",
+    "num_samples": "num_samples",
+    "planner": "planner",
+    "planner_kwargs": "planner_kwargs",
+    "objective": "preset",
+    "value_weight": "value_weight",
+    "use_target": "preset",
+    "use_average": "average_tau",
+    "ensemble_size": "ensemble_size",
+    "dropout": "dropout",
+    "mc_samples": "mc_samples",
+    "risk_lambda": "risk_lambda",
+    "risk_const": "risk_const",
+    "speed_cost": "speed_cost",
+}
+
 #: The paper's instantiations of one graph (DESIGN.md's preset table). ``bootstrap``: b-hat is
 #: trained to an N = H step double-Q target with a target network.
 PRESETS: dict[str, dict[str, Any]] = {
@@ -247,7 +265,23 @@ class GCG(OffPolicyAlgorithm):
                 f"{self.action_space.start}): wrap the env to use Discrete({self.action_space.n})"
             )
         self.speed_cost = self._speed_cost_with_range()
-        self.policy_kwargs = {
+        # SB3 stores policy_kwargs as the user gave them (load compares them with the file), so
+        # GCG's own settings reach the policy beside them, not inside them.
+        settings = self._policy_settings()
+        user = self._users_policy_kwargs(settings)
+        self.policy_kwargs = {**settings, **user}
+        try:
+            super()._setup_model()
+        finally:
+            self.policy_kwargs = user
+        self.policy.reseed(0 if self.seed is None else self.seed)
+        points = self._exploration_points or default_exploration(self.action_space)
+        self.exploration_schedule = checked_schedule(points, self.action_space)
+        self.exploration_rate = self.exploration_schedule(self.num_timesteps)
+
+    def _policy_settings(self) -> dict[str, Any]:
+        """The ``GCGPolicy`` arguments that GCG sets from its own: planning and uncertainty."""
+        return {
             "horizon": self.horizon,
             "num_samples": self.num_samples,
             "planner": self.planner,
@@ -262,13 +296,26 @@ class GCG(OffPolicyAlgorithm):
             "risk_lambda": self.risk_lambda,
             "risk_const": self.risk_const,
             "speed_cost": self.speed_cost,
-            **self.policy_kwargs,
         }
-        super()._setup_model()
-        self.policy.reseed(0 if self.seed is None else self.seed)
-        points = self._exploration_points or default_exploration(self.action_space)
-        self.exploration_schedule = checked_schedule(points, self.action_space)
-        self.exploration_rate = self.exploration_schedule(self.num_timesteps)
+
+    def _users_policy_kwargs(self, settings: dict[str, Any]) -> dict[str, Any]:
+        """``policy_kwargs`` without GCG's own settings, which GCG passes itself.
+
+        Files saved by gcg-nav 0.1.0 stored them inside ``policy_kwargs``; there they equal
+        GCG's attributes and are dropped. Any other value is refused, naming the argument of
+        GCG that sets it.
+        """
+        user = dict(self.policy_kwargs or {})
+        for key in sorted(set(user) & set(settings)):
+            if user[key] == settings[key]:
+                del user[key]
+                continue
+            raise ValueError(
+                f"policy_kwargs[{key!r}] = {user[key]!r} is not allowed: GCG sets the policy's "
+                f"{key!r} from its own argument {_POLICY_SETTING_ARGS[key]!r} (here "
+                f"{settings[key]!r}); pass GCG(..., {_POLICY_SETTING_ARGS[key]}=...) instead"
+            )
+        return user
 
     def set_env(self, env: GymEnv, force_reset: bool = True) -> None:
         """SB3's ``set_env``; a ``VecNormalize`` is refused, as at construction."""
