@@ -4,8 +4,11 @@
 # v [m/s] from the env's speed_range (GCGHallway-v0-speed: 0.5 to 4, GCGForest3D-v0: 0.5 to 3
 # m/s), target = the top speed.
 # Otherwise gcg.yml's budget-fitting settings (K = 256, 1 gradient step per env step, lr 3e-4).
-# Runner keys: policy, n_envs. Every other key is a GCG constructor argument.
-default:
+# rl-baselines3-zoo's format: one section per env id with policy, n_timesteps (the budget in env
+# steps) and the constructor arguments. `.defaults` is not an env id: it holds the values each
+# section merges (`<<: *defaults`). (The zoo cannot train GCG.)
+# Runner keys: policy, n_envs, n_timesteps. Every other key is a GCG constructor argument.
+.defaults: &defaults
   policy: CnnPolicy
   n_envs: 1
   num_samples: 256
@@ -21,4 +24,11 @@ default:
   speed_cost:
     task_weight: 1.0
     collision_weight: 10.0
-GCGHallway-v0-speed: {}
+# Both envs (nothing tuned for either) at the 50k-step budget; the forest comparison in
+# docs/benchmarks.md ran 30k steps for cost (`--steps 30000`).
+GCGHallway-v0-speed:
+  <<: *defaults
+  n_timesteps: 50000
+GCGForest3D-v0:
+  <<: *defaults
+  n_timesteps: 50000

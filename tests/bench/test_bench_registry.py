@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import yaml
 
 from gcg_bench import hyperparams as hp
 from gcg_bench.registry import ALGOS, ENVS, DistanceInfo, check_supported, make_env
@@ -31,14 +30,19 @@ def test_every_algorithm_builds_from_its_hyperparameters_on_the_hallways(algo):
         env.close()
 
 
-def test_env_sections_override_the_default_and_set_overrides_both(tmp_path, monkeypatch):
+def test_env_sections_merge_the_anchors_and_set_overrides_them(tmp_path, monkeypatch):
     (tmp_path / "gcg.yml").write_text(
-        yaml.safe_dump({"default": {"num_samples": 64, "batch_size": 8}, "X-v0": {"batch_size": 4}})
+        ".defaults: &defaults {policy: CnnPolicy, num_samples: 64, batch_size: 8}\n"
+        "X-v0: {<<: *defaults, n_timesteps: 100, batch_size: 4}\n"
+        "Y-v0: {<<: *defaults, n_timesteps: 200}\n"
     )
     monkeypatch.setattr(hp, "HYPERPARAMS_DIR", tmp_path)
-    assert hp.load_hyperparams("gcg", "Y-v0") == {"num_samples": 64, "batch_size": 8}
-    assert hp.load_hyperparams("gcg", "X-v0") == {"num_samples": 64, "batch_size": 4}
+    base = {"policy": "CnnPolicy", "num_samples": 64}
+    assert hp.load_hyperparams("gcg", "Y-v0") == {**base, "batch_size": 8}
+    assert hp.load_hyperparams("gcg", "X-v0") == {**base, "batch_size": 4}
     assert hp.load_hyperparams("gcg", "X-v0", {"batch_size": 2})["batch_size"] == 2
+    assert list(hp.sections("gcg")) == ["X-v0", "Y-v0"]  # .defaults is no env
+    assert (hp.n_timesteps("gcg", "X-v0"), hp.n_timesteps("gcg", "Y-v0")) == (100, 200)
 
 
 def test_overrides_parse_yaml_values_per_algo_or_for_all():
