@@ -27,7 +27,7 @@ from gcg_agent.gcg import GCG, PRESETS
 from gcg_agent.model import GCGModel, GCGNetwork
 from gcg_agent.objective import Objective, SpeedCost
 from gcg_agent.planners import CEM, RandomShooting
-from gcg_agent.policies import CnnPolicy, GCGPolicy, MlpPolicy
+from gcg_agent.policies import CnnPolicy, GCGPolicy, MlpPolicy, MultiInputPolicy
 
 __all__ = [
     "CEM",
@@ -38,6 +38,7 @@ __all__ = [
     "GCGNetwork",
     "GCGPolicy",
     "MlpPolicy",
+    "MultiInputPolicy",
     "Objective",
     "PiecewiseSchedule",
     "RandomShooting",

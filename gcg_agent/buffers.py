@@ -14,15 +14,10 @@ that starts at a stored observation ``o_t`` and holds the next ``horizon`` actio
 For value presets a window also returns the rewards and the observation to bootstrap from after
 ``bootstrap_steps`` steps (or fewer, at a truncation), like SB3's ``NStepReplayBuffer``.
 
-Memory: frame-stacked image observations (frames stacked in the channel axis, oldest first, as
-GCGHallway-v0 or ``VecFrameStack`` produce them) store each frame once, so 10^6 transitions of
-36 x 64 grayscale frames take 2.3 GB instead of 9.2 GB for the 4-frame stacks. Nobody has to say
-that observations are stacks: the buffer keeps the channel counts ``c`` (divisors of the channel
-count, below it) under which every observation so far continued the previous one of its episode
-(``obs[:-c] == previous[c:]``), and stores the last ``c`` channels of each observation for the
-smallest of them. When an observation rules that ``c`` out, what is stored is re-encoded exactly
-for the next one left, or as full observations when none is left (single camera images, from
-their second step on), and the buffer goes on: never an error, never wrong data.
+Observations: a Box (images or vectors), a Discrete space (SB3 one-hot encodes it when the
+policy reads it) or a Dict of those (``MultiInputPolicy``). Each array is a
+:class:`~gcg_agent.frames.FrameStore`: frame-stacked images store each frame once, found from
+the data, so 10^6 transitions of 36 x 64 grayscale 4-frame stacks take 2.3 GB instead of 9.2 GB.
 """
 
 from __future__ import annotations
@@ -33,13 +28,16 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.buffers import BaseBuffer, ReplayBuffer
-from stable_baselines3.common.preprocessing import get_action_dim, is_image_space
+from stable_baselines3.common.preprocessing import get_action_dim
+from stable_baselines3.common.type_aliases import PyTorchObs
 from stable_baselines3.common.vec_env import VecNormalize
 
-__all__ = ["SequenceReplayBuffer", "SequenceSamples", "bootstrap_counts"]
+from gcg_agent.frames import FrameStore
 
-#: Bytes of full observations rebuilt at a time when the storage is re-encoded.
-_REENCODE_CHUNK_BYTES = 64 * 2**20
+__all__ = ["Observations", "SequenceReplayBuffer", "SequenceSamples", "bootstrap_counts"]
+
+#: Observations as numpy arrays: one array, or one per key of a Dict space.
+Observations = np.ndarray | dict[str, np.ndarray]
 
 
 def bootstrap_counts(rng: np.random.Generator, shape: tuple[int, ...], members: int) -> np.ndarray:
@@ -48,17 +46,11 @@ def bootstrap_counts(rng: np.random.Generator, shape: tuple[int, ...], members: 
     return np.minimum(rng.poisson(1.0, size=(*shape, members)), 255).astype(np.uint8)
 
 
-def _repeats_last_frame(stack: np.ndarray, c: int) -> bool:
-    """Whether a (C, H, W) stack is its last ``c``-channel frame repeated C / c times."""
-    return all(
-        np.array_equal(stack[j * c : (j + 1) * c], stack[-c:]) for j in range(len(stack) // c - 1)
-    )
-
-
 class SequenceSamples(NamedTuple):
     """A batch of H-step windows (torch tensors on the buffer's device).
 
-    :param observations: ``o_t``, shape (B, *obs_shape), the stored dtype (uint8 for images).
+    :param observations: ``o_t``, shape (B, *obs_shape), the stored dtype (uint8 for images);
+        for a Dict space a dict of such tensors, one per key.
     :param actions: ``a_t .. a_{t+H-1}``, shape (B, H, action_dim) float32 (discrete: indices).
     :param labels: collision labels, shape (B, H) float32, 1 from a collision on.
     :param masks: 1 where a label is defined, shape (B, H) float32.
@@ -73,12 +65,12 @@ class SequenceSamples(NamedTuple):
         float32 (None without an ensemble).
     """
 
-    observations: th.Tensor
+    observations: PyTorchObs
     actions: th.Tensor
     labels: th.Tensor
     masks: th.Tensor
     rewards: th.Tensor
-    bootstrap_observations: th.Tensor | None
+    bootstrap_observations: PyTorchObs | None
     bootstrap_steps: th.Tensor | None
     bootstrap_valid: th.Tensor | None
     value_masks: th.Tensor | None
@@ -92,7 +84,8 @@ class SequenceReplayBuffer(ReplayBuffer):
     ``load_replay_buffer`` work, but stores its own arrays.
 
     :param buffer_size: capacity in transitions (over all envs, as in SB3).
-    :param observation_space: observation space (images channel-first, as SB3 stores them).
+    :param observation_space: ``Box``, ``Discrete`` or a ``Dict`` of those (images
+        channel-first, as SB3 stores them).
     :param action_space: ``Box`` or ``Discrete`` action space.
     :param device: where samples are put.
     :param n_envs: number of parallel envs.
@@ -124,8 +117,7 @@ class SequenceReplayBuffer(ReplayBuffer):
         dedup_frames: bool = True,
         ensemble_size: int = 1,
     ) -> None:
-        if not isinstance(observation_space, spaces.Box):
-            raise ValueError(f"GCG needs a Box observation space, got {observation_space}")
+        _check_observation_space(observation_space)
         if not isinstance(action_space, (spaces.Box, spaces.Discrete)):
             raise ValueError(f"GCG needs a Box or Discrete action space, got {action_space}")
         if optimize_memory_usage:
@@ -145,30 +137,18 @@ class SequenceReplayBuffer(ReplayBuffer):
         self.collision_key = collision_key
         self.action_dim = get_action_dim(action_space)
 
-        shape = self.obs_shape
-        channels = shape[0] if len(shape) == 3 else 0
-        stackable = (
-            dedup_frames
-            and is_image_space(observation_space, check_channels=False)
-            and len(shape) == 3
-        )
-        #: Frame sizes ``c`` (channels) that every observation so far is consistent with.
-        self.frame_candidates = (
-            tuple(c for c in range(1, channels) if channels % c == 0) if stackable else ()
-        )
-        self.dedup = bool(self.frame_candidates)
-        #: Channels stored per transition: the smallest candidate, else the whole observation.
-        self.frame_channels = self.frame_candidates[0] if self.dedup else channels
-        self.n_frames = channels // self.frame_channels if self.dedup else 1
         n, e = self.buffer_size, n_envs
-        store_shape = (self.frame_channels, *shape[1:]) if self.dedup else shape
-        self.observations = np.zeros((n, e, *store_shape), dtype=observation_space.dtype)
+        self.age = np.zeros((n, e), dtype=np.int64)  # steps since the episode's first obs
+        #: One store per key of a Dict space; the key None for any other space.
+        self.stores: dict[str | None, FrameStore] = {
+            key: FrameStore(space, self.age, dedup_frames)
+            for key, space in _keyed(observation_space).items()
+        }
         self.actions = np.zeros((n, e, self.action_dim), dtype=np.float32)
         self.rewards = np.zeros((n, e), dtype=np.float32)
         self.collisions = np.zeros((n, e), dtype=bool)
         self.terminated = np.zeros((n, e), dtype=bool)
         self.ends = np.zeros((n, e), dtype=bool)
-        self.age = np.zeros((n, e), dtype=np.int64)  # steps since the episode's first obs
         self.ensemble_size = ensemble_size
         self.member_counts = np.zeros((n, e, ensemble_size if ensemble_size > 1 else 0), np.uint8)
         # Seeded from numpy's global stream, which SB3 seeds; saved with the buffer. Without an
@@ -176,25 +156,73 @@ class SequenceReplayBuffer(ReplayBuffer):
         self._bootstrap_rng = (
             np.random.default_rng(np.random.randint(2**31)) if ensemble_size > 1 else None
         )
-        # Sparse full observations, keyed by position then env, so that overwriting a position
-        # drops its entries in O(1): next observations at truncations, and episode-start stacks
-        # that are not the first frame repeated.
-        self.final_observations: dict[int, dict[int, np.ndarray]] = {}
-        self.start_stacks: dict[int, dict[int, np.ndarray]] = {}
+        # Next observations at truncations, keyed by position then env, so that overwriting a
+        # position drops its entries in O(1).
+        self.final_observations: dict[int, dict[int, Observations]] = {}
         self._episode_age = np.zeros(e, dtype=np.int64)
-        self._previous_obs: np.ndarray | None = None
         # Positions from the write pointer on that a re-encoding of a full buffer could not
         # rebuild (their older frames were overwritten); never sampled, they age out as written.
         self._stale = 0
         # SB3's ReplayBuffer API exposes these; they alias the arrays above.
         self.dones, self.timeouts = self.ends, np.zeros((1, e), dtype=np.float32)
 
+    # ---- the stores ------------------------------------------------------------------------
+    @property
+    def _store(self) -> FrameStore:
+        """The one store of a Box or Discrete space."""
+        if None not in self.stores:
+            raise AttributeError(
+                "a Dict observation space has one store per key: use buffer.stores[key]"
+            )
+        return self.stores[None]
+
+    @property
+    def observations(self) -> Observations:  # type: ignore[override]
+        """The stored arrays (n, n_envs, *stored_shape): frames of frame stacks, else whole
+        observations; a dict of them for a Dict space."""
+        if None in self.stores:
+            return self.stores[None].observations
+        return {str(key): store.observations for key, store in self.stores.items()}
+
+    @property
+    def dedup(self) -> bool:
+        """Whether frame stacks are stored once per frame (Box and Discrete spaces)."""
+        return self._store.dedup
+
+    @property
+    def frame_channels(self) -> int:
+        """Channels stored per transition (Box and Discrete spaces)."""
+        return self._store.frame_channels
+
+    @property
+    def frame_candidates(self) -> tuple[int, ...]:
+        """Frame sizes every observation so far is consistent with (Box and Discrete)."""
+        return self._store.frame_candidates
+
+    @property
+    def n_frames(self) -> int:
+        """The most frames any store rebuilds an observation from."""
+        return max(store.n_frames for store in self.stores.values())
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        """Unpickle, also a buffer saved by gcg-nav 0.1.0 (one array, no stores)."""
+        if "stores" not in state:
+            store = FrameStore.__new__(FrameStore)
+            store.shape, store.age = tuple(state["obs_shape"]), state["age"]
+            store.observations = state.pop("observations")
+            store.start_stacks = state.pop("start_stacks")
+            store._previous = state.pop("_previous_obs")
+            for name in ("frame_candidates", "dedup", "frame_channels", "n_frames"):
+                setattr(store, name, state.pop(name))
+            state["stores"] = {None: store}
+        self.__dict__.update(state)
+
     # ---- writing ---------------------------------------------------------------------------
     @property
     def nbytes(self) -> int:
         """Bytes held by the arrays (the sparse episode-start and truncation stacks excluded)."""
         arrays = (
-            self.observations,
+            *(store.observations for store in self.stores.values()),
             self.actions,
             self.rewards,
             self.collisions,
@@ -226,22 +254,12 @@ class SequenceReplayBuffer(ReplayBuffer):
         infos: list[dict[str, Any]],
     ) -> None:
         """Store one step of every env (SB3's ``ReplayBuffer.add`` signature)."""
-        obs = np.asarray(obs).reshape((self.n_envs, *self.obs_shape))
         labels = self._labels(infos)
         pos, ages = self.pos, self._episode_age
-        if self.dedup:  # first: a re-encoding rebuilds the sparse stacks too
-            self._check_frames(obs, ages)
+        for key, array in self._arrays(obs).items():
+            stale = self.stores[key].add(pos, array, ages, self.full)
+            self._stale = max(self._stale, stale)
         self.final_observations.pop(pos, None)
-        self.start_stacks.pop(pos, None)
-        if self.dedup:  # still: the check may have switched to full observations
-            c = self.frame_channels
-            for i in range(self.n_envs):
-                if ages[i] == 0 and not _repeats_last_frame(obs[i], c):
-                    self.start_stacks.setdefault(pos, {})[i] = obs[i].copy()
-            self.observations[pos] = obs[:, -c:]
-            self._previous_obs = obs.copy()
-        else:
-            self.observations[pos] = obs
         self.actions[pos] = np.asarray(action).reshape((self.n_envs, self.action_dim))
         self.rewards[pos] = np.asarray(reward).reshape(self.n_envs)
         self.collisions[pos] = labels
@@ -256,9 +274,10 @@ class SequenceReplayBuffer(ReplayBuffer):
             self.member_counts[pos] = bootstrap_counts(
                 self._bootstrap_rng, (self.n_envs,), self.ensemble_size
             )
-        next_obs = np.asarray(next_obs).reshape((self.n_envs, *self.obs_shape))
+        next_arrays = self._arrays(next_obs)
         for env in np.flatnonzero(done & timeout):
-            self.final_observations.setdefault(pos, {})[int(env)] = next_obs[env].copy()
+            final = {key: array[env].copy() for key, array in next_arrays.items()}
+            self.final_observations.setdefault(pos, {})[int(env)] = self._unkeyed(final)
         self._episode_age = np.where(done, 0, ages + 1)
         self._stale = max(self._stale - 1, 0)
         self.pos += 1
@@ -266,71 +285,37 @@ class SequenceReplayBuffer(ReplayBuffer):
             self.full = True
             self.pos = 0
 
-    def _check_frames(self, obs: np.ndarray, ages: np.ndarray) -> None:
-        """Drop the frame sizes that ``obs`` (n_envs, C, H, W) rules out where it continues an
-        episode (``ages`` (n_envs,) above 0), and re-encode the storage if the one in use goes."""
-        envs = [env for env in range(self.n_envs) if ages[env] > 0]
-        if not envs:
-            return
-        assert self._previous_obs is not None
-        previous = self._previous_obs
-        kept = tuple(
-            c
-            for c in self.frame_candidates
-            if all(np.array_equal(obs[env, :-c], previous[env, c:]) for env in envs)
-        )
-        if kept != self.frame_candidates:
-            self.frame_candidates = kept
-            if self.frame_channels not in kept:
-                self._reencode(kept[0] if kept else None)
+    def _arrays(self, obs: Any) -> dict[str | None, np.ndarray]:
+        """Observations of every env as (n_envs, *shape) arrays, by store key."""
+        if None in self.stores:
+            return {None: np.asarray(obs).reshape((self.n_envs, *self._store.shape))}
+        if not isinstance(obs, dict) or set(obs) != set(self.stores):
+            found = sorted(obs) if isinstance(obs, dict) else type(obs).__name__
+            raise ValueError(
+                f"observations must be a dict with the keys {sorted(map(str, self.stores))} of "
+                f"the Dict observation space, got {found}"
+            )
+        return {
+            key: np.asarray(obs[key]).reshape((self.n_envs, *store.shape))
+            for key, store in self.stores.items()
+        }
 
-    def _reencode(self, frame_channels: int | None) -> None:
-        """Store the last ``frame_channels`` channels per transition from now on (None: full
-        observations), rebuilding what is stored exactly; called before the write at ``pos``."""
-        n, e = self.buffer_size, self.n_envs
-        channels = self.obs_shape[0]
-        c = channels if frame_channels is None else frame_channels
-        k = channels // c
-        stored = n if self.full else self.pos
-        if self.full:  # the oldest n_frames - 1 positions lost older frames: keep them unused
-            self._stale = max(self._stale, self.n_frames - 1)
-        observations = np.zeros((n, e, c, *self.obs_shape[1:]), dtype=self.observations.dtype)
-        start_stacks: dict[int, dict[int, np.ndarray]] = {}
-        row_bytes = e * int(np.prod(self.obs_shape)) * self.observations.itemsize
-        chunk = max(_REENCODE_CHUNK_BYTES // row_bytes, 1)
-        for lo in range(0, stored, chunk):
-            t = np.arange(lo, min(lo + chunk, stored))
-            env = np.tile(np.arange(e), len(t))
-            full = self._observations(np.repeat(t, e), env).reshape((len(t), e, *self.obs_shape))
-            observations[t] = full[:, :, -c:]
-            if k > 1:
-                for i, j in zip(*np.nonzero(self.age[t] == 0), strict=True):
-                    if not _repeats_last_frame(full[i, j], c):
-                        start_stacks.setdefault(int(t[i]), {})[int(j)] = full[i, j].copy()
-        self.observations, self.start_stacks = observations, start_stacks
-        self.dedup, self.frame_channels, self.n_frames = k > 1, c, k
-        if not self.dedup:
-            self.frame_candidates, self._previous_obs = (), None
+    def _unkeyed(self, arrays: dict[str | None, np.ndarray]) -> Observations:
+        """One array for a Box or Discrete space, else the dict of arrays by key."""
+        if None in arrays:
+            return arrays[None]
+        return {str(key): array for key, array in arrays.items()}
 
     # ---- reading ---------------------------------------------------------------------------
-    def _observations(self, t: np.ndarray, env: np.ndarray) -> np.ndarray:
+    def _observations(self, t: np.ndarray, env: np.ndarray) -> Observations:
         """Observations at positions ``t`` (B,) of envs ``env`` (B,), rebuilt from frames."""
-        if not self.dedup:
-            return self.observations[t, env]
-        age = self.age[t, env]
-        k, c = self.n_frames, self.frame_channels
-        back = np.minimum(np.arange(k - 1, -1, -1)[None, :], age[:, None])  # (B, k)
-        source = (t[:, None] - back) % self.buffer_size
-        frames = self.observations[source, env[:, None]]  # (B, k, c, H, W)
-        stacked = frames.reshape((len(t), k * c, *frames.shape[3:]))
-        if self.start_stacks:
-            for i in np.flatnonzero(age < k - 1):
-                start = int(t[i] - age[i]) % self.buffer_size
-                first = self.start_stacks.get(start, {}).get(int(env[i]))
-                if first is not None:  # the episode began with a non-repeated stack
-                    old = (k - 1 - int(age[i])) * c
-                    stacked[i, :old] = first[c * int(age[i]) : c * (k - 1)]
-        return stacked
+        return self._unkeyed({key: store.get(t, env) for key, store in self.stores.items()})
+
+    def _obs_to_torch(self, obs: Observations) -> PyTorchObs:
+        """Stored observations as tensors on the buffer's device, in their stored dtype."""
+        if isinstance(obs, dict):
+            return {key: th.as_tensor(array, device=self.device) for key, array in obs.items()}
+        return th.as_tensor(obs, device=self.device)
 
     def _valid_count(self) -> tuple[int, int]:
         """Number of valid window starts and the offset of the first one."""
@@ -392,14 +377,13 @@ class SequenceReplayBuffer(ReplayBuffer):
         before_end = (np.cumsum(ends, axis=1) - ends) > 0
         rewards = np.where(before_end, 0.0, self.rewards[steps, e])
         # Observations keep their stored dtype (uint8 images); the rest become float32.
-        observations = th.as_tensor(self._observations(t, env), device=self.device)
+        observations = self._obs_to_torch(self._observations(t, env))
         floats = [
             self.to_torch(np.asarray(x, dtype=np.float32))
             for x in (actions, labels, masks, rewards)
         ]
-        boot: list[th.Tensor | None] = [None, None, None, None]
-        if self.bootstrap_steps:
-            boot = self._bootstrap(t, env, steps)
+        boot: tuple[PyTorchObs | None, th.Tensor | None, th.Tensor | None, th.Tensor | None]
+        boot = self._bootstrap(t, env, steps) if self.bootstrap_steps else (None,) * 4
         weights = None
         if self.ensemble_size > 1:
             weights = self.to_torch(self.member_counts[t, env].astype(np.float32))
@@ -418,7 +402,7 @@ class SequenceReplayBuffer(ReplayBuffer):
 
     def _bootstrap(
         self, t: np.ndarray, env: np.ndarray, steps: np.ndarray
-    ) -> list[th.Tensor | None]:
+    ) -> tuple[PyTorchObs, th.Tensor, th.Tensor, th.Tensor]:
         """Rewards-then-bootstrap data of N-step returns that stop at episode ends only."""
         big_n = self.bootstrap_steps
         e = env[:, None]
@@ -435,14 +419,18 @@ class SequenceReplayBuffer(ReplayBuffer):
             final = self.final_observations.get(int(end_pos[i]), {}).get(int(env[i]))
             if final is None:  # cut by cut_episodes(): no next observation
                 known[i] = 0.0
+            elif isinstance(observations, dict):
+                assert isinstance(final, dict)
+                for key, array in observations.items():
+                    array[i] = final[key]
             else:
                 observations[i] = final
-        return [
-            th.as_tensor(observations, device=self.device),
+        return (
+            self._obs_to_torch(observations),
             th.as_tensor(count, device=self.device),
             th.as_tensor((~terminated).astype(np.float32), device=self.device),
             th.as_tensor(known, device=self.device),
-        ]
+        )
 
     def cut_episodes(self) -> None:
         """End every episode in progress at its last stored step (the env is being reset).
@@ -457,3 +445,26 @@ class SequenceReplayBuffer(ReplayBuffer):
         self.ends[last, running] = True
         self.terminated[last, running] = False
         self._episode_age[:] = 0
+
+
+def _keyed(space: spaces.Space) -> dict[str | None, spaces.Box | spaces.Discrete]:
+    """The spaces stored one array each: a Dict's by key, any other under the key None."""
+    if isinstance(space, spaces.Dict):
+        return {str(key): sub for key, sub in space.spaces.items()}  # type: ignore[misc]
+    return {None: space}  # type: ignore[dict-item]
+
+
+def _check_observation_space(space: spaces.Space) -> None:
+    allowed = "a Box, a Discrete or a Dict of those"
+    if isinstance(space, spaces.Dict):
+        bad = {key: sub for key, sub in space.spaces.items() if not _is_flat(sub)}
+        if bad:
+            raise ValueError(f"GCG needs {allowed} observation space, got {bad} in {space}")
+    elif not _is_flat(space):
+        raise ValueError(f"GCG needs {allowed} observation space, got {space}")
+
+
+def _is_flat(space: spaces.Space) -> bool:
+    return isinstance(space, spaces.Box) or (
+        isinstance(space, spaces.Discrete) and space.start == 0
+    )

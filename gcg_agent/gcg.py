@@ -17,7 +17,7 @@ from gcg_agent.buffers import SequenceReplayBuffer, SequenceSamples
 from gcg_agent.checks import checked_int, is_real
 from gcg_agent.exploration import checked_schedule, default_exploration, explore
 from gcg_agent.losses import collision_accuracy, collision_loss, value_loss
-from gcg_agent.policies import CnnPolicy, GCGPolicy, MlpPolicy
+from gcg_agent.policies import CnnPolicy, GCGPolicy, MlpPolicy, MultiInputPolicy
 
 __all__ = ["GCG", "PRESETS"]
 
@@ -70,7 +70,8 @@ class GCG(OffPolicyAlgorithm):
     action of the best one. The defaults are the GCG paper's; the settings of record for a
     2-core CPU are in gcg_bench's ``hyperparams/gcg.yml`` (docs/benchmarks.md).
 
-    :param policy: ``"CnnPolicy"`` (images), ``"MlpPolicy"`` (vectors) or a ``GCGPolicy`` class.
+    :param policy: ``"CnnPolicy"`` (images), ``"MlpPolicy"`` (vectors, Discrete observations),
+        ``"MultiInputPolicy"`` (Dict observations) or a ``GCGPolicy`` class.
     :param env: the environment (Gymnasium env, VecEnv or registered id); its info must report
         collisions under ``collision_key``. ``VecNormalize`` is refused.
     :param preset: the graph: ``"collision"`` (the paper's approach: H = 16 collision
@@ -136,6 +137,7 @@ class GCG(OffPolicyAlgorithm):
     policy_aliases: ClassVar[dict[str, type[BasePolicy]]] = {
         "CnnPolicy": CnnPolicy,
         "MlpPolicy": MlpPolicy,
+        "MultiInputPolicy": MultiInputPolicy,
     }
     policy: GCGPolicy
     replay_buffer: SequenceReplayBuffer
@@ -537,7 +539,7 @@ class GCG(OffPolicyAlgorithm):
 
     # ---- inspection --------------------------------------------------------------------------
     def collision_estimates(
-        self, observation: np.ndarray, action_sequences: np.ndarray
+        self, observation: np.ndarray | dict[str, np.ndarray], action_sequences: np.ndarray
     ) -> dict[str, np.ndarray]:
         """Collision estimates of action sequences from one observation.
 
@@ -551,10 +553,17 @@ class GCG(OffPolicyAlgorithm):
         """
         sequences = self._model_actions(np.asarray(action_sequences))
         self.policy.set_training_mode(False)
-        obs_tensor, vectorized = self.policy.obs_to_tensor(np.asarray(observation))
+        if not isinstance(observation, dict):
+            observation = np.asarray(observation)
+        obs_tensor, vectorized = self.policy.obs_to_tensor(observation)
         if vectorized:
+            shape = (
+                {key: np.shape(value) for key, value in observation.items()}
+                if isinstance(observation, dict)
+                else np.shape(observation)
+            )
             raise ValueError(
-                f"observation has shape {np.shape(observation)}: collision_estimates takes one "
+                f"observation has shape {shape}: collision_estimates takes one "
                 f"observation of the env's observation space {self.observation_space}"
             )
         model = self.policy.planning_model(deterministic=True)

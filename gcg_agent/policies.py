@@ -1,8 +1,9 @@
 """The GCG policy: the computation graph, its optimizer and a model-predictive planner.
 
 ``GCGPolicy.predict`` samples K action sequences, scores them with the model and the planning
-objective, and returns the first action of the best (MPC). ``CnnPolicy`` (images, NatureCNN)
-and ``MlpPolicy`` (vectors) are the SB3 aliases.
+objective, and returns the first action of the best (MPC). ``CnnPolicy`` (images, NatureCNN),
+``MlpPolicy`` (vectors and Discrete observations) and ``MultiInputPolicy`` (Dict observations,
+SB3's ``CombinedExtractor``) are the SB3 aliases.
 """
 
 from __future__ import annotations
@@ -16,6 +17,7 @@ from stable_baselines3.common.policies import BasePolicy
 from stable_baselines3.common.preprocessing import preprocess_obs
 from stable_baselines3.common.torch_layers import (
     BaseFeaturesExtractor,
+    CombinedExtractor,
     FlattenExtractor,
     NatureCNN,
 )
@@ -26,7 +28,7 @@ from gcg_agent.model import GCGModel, GCGNetwork, State
 from gcg_agent.objective import Objective, SpeedCost, risk_estimates
 from gcg_agent.planners import Planner, make_planner
 
-__all__ = ["PLANNING_DTYPES", "CnnPolicy", "GCGPolicy", "MlpPolicy"]
+__all__ = ["PLANNING_DTYPES", "CnnPolicy", "GCGPolicy", "MlpPolicy", "MultiInputPolicy"]
 
 _TORCH_VERSION = tuple(int(part) for part in th.__version__.split(".")[:2])
 
@@ -41,7 +43,8 @@ class GCGPolicy(BasePolicy):
     docstring gives their meaning and paper values); the architecture is set through
     ``policy_kwargs``.
 
-    :param observation_space: observation space (images channel-first, as SB3 passes them).
+    :param observation_space: observation space: ``Box`` (images channel-first, as SB3 passes
+        them), ``Discrete`` (one-hot encoded by SB3's ``preprocess_obs``) or a ``Dict`` of those.
     :param action_space: ``Box`` or ``Discrete``.
     :param lr_schedule: learning-rate schedule (SB3).
     :param horizon: H, actions per sequence.
@@ -259,8 +262,7 @@ class GCGPolicy(BasePolicy):
         model) for observations (N, ...)."""
         model = self.model if model is None else model
         inputs = preprocess_obs(obs, self.observation_space, self.normalize_images)
-        assert isinstance(inputs, th.Tensor)
-        if model.channels_last and inputs.dim() == 4:
+        if isinstance(inputs, th.Tensor) and model.channels_last and inputs.dim() == 4:
             inputs = inputs.contiguous(memory_format=th.channels_last)
         return model.encode(inputs)
 
@@ -414,10 +416,20 @@ class GCGPolicy(BasePolicy):
 
 
 class MlpPolicy(GCGPolicy):
-    """GCG policy for vector observations (e.g. ``depth`` or highway-env kinematics)."""
+    """GCG policy for vector observations (e.g. ``depth`` or highway-env kinematics) and
+    Discrete ones (one-hot)."""
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         kwargs.setdefault("features_extractor_class", FlattenExtractor)
+        super().__init__(*args, **kwargs)
+
+
+class MultiInputPolicy(GCGPolicy):
+    """GCG policy for Dict observations, e.g. a camera image and the robot's state: SB3's
+    ``CombinedExtractor`` (NatureCNN for each image key, flattened vectors, concatenated)."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        kwargs.setdefault("features_extractor_class", CombinedExtractor)
         super().__init__(*args, **kwargs)
 
 
