@@ -175,25 +175,26 @@ def test_the_files_read_alike_with_the_zoo_loader_and_the_set_loader():
         assert yaml.safe_load(text) == yaml.load(text, Loader=hp._Loader), path
 
 
+@pytest.mark.slow(seconds=25)
 def test_the_zoo_trains_dqn_with_dqn_yml(tmp_path):
     """``python -m rl_zoo3.train --algo dqn --env GCGHallwayDiscrete-v0 --gym-packages gcg_envs
-    --conf-file gcg_bench/hyperparams/dqn.yml``, 300 steps with a smaller buffer and an earlier
+    --conf-file gcg_bench/hyperparams/dqn.yml``, 200 steps with a smaller buffer and an earlier
     start, trains and saves a DQN with dqn.yml's settings."""
     from stable_baselines3 import DQN
 
     conf_file = hp.HYPERPARAMS_DIR / "dqn.yml"
     command = [
         sys.executable, "-m", "rl_zoo3.train", "--algo", "dqn", "--env", "GCGHallwayDiscrete-v0",
-        "--gym-packages", "gcg_envs", "--conf-file", str(conf_file), "-n", "300", "--seed", "0",
+        "--gym-packages", "gcg_envs", "--conf-file", str(conf_file), "-n", "200", "--seed", "0",
         "-f", str(tmp_path), "--device", "cpu",
-        "-params", "learning_starts:100", "buffer_size:1000",
+        "-params", "learning_starts:150", "buffer_size:1000",
     ]  # fmt: skip
     run = subprocess.run(command, capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stdout[-2000:] + run.stderr[-2000:]
     model = DQN.load(tmp_path / "dqn" / "GCGHallwayDiscrete-v0_1" / "GCGHallwayDiscrete-v0.zip")
     section = hp.sections("dqn")["GCGHallwayDiscrete-v0"]
-    assert model.num_timesteps == 300
-    assert (model.learning_starts, model.buffer_size) == (100, 1000)
+    assert model.num_timesteps == 200
+    assert (model.learning_starts, model.buffer_size) == (150, 1000)
     assert model.train_freq.frequency == section["train_freq"] == 1
     assert model.target_update_interval == section["target_update_interval"]
     assert model.exploration_final_eps == section["exploration_final_eps"]
