@@ -3,20 +3,26 @@
 Examples::
 
     gcg-bench run --algos gcg,gcg-double-q,gcg-nstep,dqn,dqn-nstep,ppo \\
-        --envs GCGHallwayDiscrete-v0 --seeds 5 --steps 50000 --out results/
+        --envs GCGHallwayDiscrete-v0 --seeds 0-4 --steps 50000 --out results/
     gcg-bench report results/
     gcg-bench list
 
-``run`` skips finished runs and resumes interrupted ones from their last checkpoint, so the same
-command can be repeated after a crash or Ctrl-C; with ``--keep-checkpoint`` a finished run also
-continues when the command asks for more ``--steps``. Everything is checked before the first run
-starts: names, algorithm/env pairs, hyperparameters and existing result files.
+``--seeds`` names seeds: ``100`` is seed 100, ``10-14`` seeds 10 to 14, ``1,5-7`` seeds 1, 5, 6
+and 7; ``--n-seeds 5`` is seeds 0-4 (default: seeds 0-2). ``run`` prints its plan in one line,
+skips finished runs and resumes interrupted ones from their last checkpoint, so the same command
+can be repeated after a crash, ``kill -9`` or Ctrl-C; with ``--keep-checkpoint`` a finished run
+also continues when the command asks for more ``--steps``. Everything is checked before the
+first run starts: names, algorithm/env pairs, hyperparameters (each algorithm is built once on
+its env), existing result files, and runs that another live ``gcg-bench`` is training (one
+writer per run: the command is refused, naming that process). Its workers end with it, even
+when it is killed.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import re
 import shlex
 import sys
 from pathlib import Path
@@ -27,8 +33,8 @@ import yaml
 from gcg_bench.backends import BACKENDS
 from gcg_bench.hyperparams import HYPERPARAMS_DIR, load_hyperparams, parse_overrides
 from gcg_bench.registry import ALGOS, ENVS, check_supported
-from gcg_bench.results import check_each, load_results
-from gcg_bench.runner import RunTask, task_status
+from gcg_bench.results import RunHeldError, check_each, holder_of, load_results
+from gcg_bench.runner import RunTask, check_build, task_status
 
 __all__ = ["main"]
 
@@ -43,20 +49,47 @@ def _positive(text: str) -> int:
     return value
 
 
+#: The default seeds when neither --seeds nor --n-seeds is given.
+_DEFAULT_SEEDS = [0, 1, 2]
+_SEEDS_ALLOWED = "seeds >= 0 as N, A-B (A <= B) or a list of those, e.g. 100, 10-14 or 1,5-7"
+
+
 def _seeds(text: str) -> list[int]:
-    """``5`` -> seeds 0..4; ``1,3,7`` -> those seeds."""
-    try:
-        if "," in text:
-            seeds = [int(s) for s in text.split(",") if s.strip()]
-        else:
-            seeds = list(range(_positive(text)))
-    except (ValueError, argparse.ArgumentTypeError):
+    """``100`` -> seed 100; ``10-14`` -> seeds 10..14; ``3,7`` and ``1,5-7`` -> those seeds.
+
+    One trailing comma is allowed (``13,`` -> seed 13), as in commands recorded before ``--seeds``
+    stopped taking a count.
+    """
+    items = text[:-1] if text.endswith(",") else text
+    seeds: list[int] = []
+    for item in items.split(","):
+        match = re.fullmatch(r"\s*([0-9]+)\s*(?:-\s*([0-9]+)\s*)?", item)
+        if match is None:
+            raise argparse.ArgumentTypeError(f"{text!r} is not allowed: give {_SEEDS_ALLOWED}")
+        first = int(match[1])
+        last = first if match[2] is None else int(match[2])
+        if last < first:
+            raise argparse.ArgumentTypeError(
+                f"{text!r} is not allowed: the range {item.strip()} is empty (A-B needs A <= B)"
+            )
+        seeds.extend(range(first, last + 1))
+    twice = sorted({seed for seed in seeds if seeds.count(seed) > 1})
+    if twice:
         raise argparse.ArgumentTypeError(
-            f"--seeds {text!r}: give a count (5 -> seeds 0..4) or a list (1,3,7)"
-        ) from None
-    if len(set(seeds)) != len(seeds) or any(s < 0 for s in seeds):
-        raise argparse.ArgumentTypeError(f"--seeds {text!r}: seeds must be distinct and >= 0")
+            f"{text!r} is not allowed: names seed(s) {twice} more than once (each seed once)"
+        )
     return seeds
+
+
+def _seed_text(seeds: list[int]) -> str:
+    """``[1, 5, 6, 7]`` -> ``"1,5-7"``: the seeds as ``--seeds`` takes them."""
+    parts, start = [], 0
+    for i in range(1, len(seeds) + 1):
+        if i == len(seeds) or seeds[i] != seeds[i - 1] + 1:
+            run = seeds[start:i]
+            parts.append(f"{run[0]}-{run[-1]}" if len(run) > 2 else ",".join(map(str, run)))
+            start = i
+    return ",".join(parts)
 
 
 def _names(text: str) -> list[str]:
@@ -73,7 +106,16 @@ def _parser() -> argparse.ArgumentParser:
     run = commands.add_parser("run", help="train and evaluate every (algo, env, seed)")
     run.add_argument("--algos", type=_names, default=_names("gcg,gcg-double-q,gcg-nstep"))
     run.add_argument("--envs", type=_names, default=["GCGHallwayDiscrete-v0"])
-    run.add_argument("--seeds", type=_seeds, default=list(range(3)), help="count or list")
+    seeds = run.add_mutually_exclusive_group()
+    seeds.add_argument(
+        "--seeds",
+        type=_seeds,
+        metavar="SEEDS",
+        help="seeds: 100 (seed 100), 10-14 (a range), 1,5-7 (a list); default 0-2",
+    )
+    seeds.add_argument(
+        "--n-seeds", type=_positive, metavar="N", help="the seeds 0 to N-1 (--n-seeds 5: 0-4)"
+    )
     run.add_argument("--steps", type=_positive, default=50_000, help="env steps per run")
     run.add_argument("--out", type=Path, default=Path("results"))
     run.add_argument("--eval-every", type=_positive, default=5000, help="env steps")
@@ -105,6 +147,12 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _seed_list(args: argparse.Namespace) -> list[int]:
+    if args.seeds is not None:
+        return list(args.seeds)
+    return list(range(args.n_seeds)) if args.n_seeds is not None else list(_DEFAULT_SEEDS)
+
+
 def _plan(args: argparse.Namespace) -> list[RunTask]:
     check_supported(args.algos, args.envs)
     overrides = parse_overrides(args.overrides, args.algos)
@@ -127,20 +175,48 @@ def _plan(args: argparse.Namespace) -> list[RunTask]:
         )
         for env_id in args.envs
         for algo in args.algos
-        for seed in args.seeds
+        for seed in _seed_list(args)
     ]
+
+
+def _check_builds(tasks: list[RunTask]) -> None:
+    """Build every planned (algo, env) once with its merged hyperparameters (a few tenths of a
+    second each, :func:`gcg_bench.runner.check_build`).
+
+    :raises ValueError: ``"<algo> on <env>: <message>"`` for the first one that cannot be built.
+    """
+    for (algo, env_id), hyperparams in {(t.algo, t.env): t.hyperparams for t in tasks}.items():
+        check_build(algo, env_id, hyperparams)
+
+
+def _check_not_held(tasks: list[RunTask]) -> None:
+    """Refuse the command if another live process trains one of ``tasks`` (its lock is held);
+    a lock file left by a dead process is taken over.
+
+    :raises RunHeldError: one line per held run, naming the holder's pid and host.
+    """
+    held = [text for task in tasks if (text := holder_of(task.lock)) is not None]
+    if len(held) == 1:
+        raise RunHeldError(f"{held[0]}; nothing was run")
+    if held:
+        raise RunHeldError(f"{len(held)} runs are held, nothing was run:\n  " + "\n  ".join(held))
 
 
 def _run(args: argparse.Namespace) -> int:
     from tqdm.auto import tqdm
 
     tasks = _plan(args)
+    _check_builds(tasks)
     statuses = check_each(tasks, task_status, "nothing was run")
     todo = [t for t, status in zip(tasks, statuses, strict=True) if status != "complete"]
+    _check_not_held(todo)
     counts = {s: statuses.count(s) for s in ("complete", "resume", "new")}
+    workers = min(args.workers, max(1, len(todo)))
     print(
-        f"{len(tasks)} runs: {counts['complete']} complete (skipped), {counts['resume']} to "
-        f"resume, {counts['new']} new; backend {args.backend}, {args.workers} workers",
+        f"{len(tasks)} runs (algos {','.join(args.algos)} x envs {','.join(args.envs)} x seeds "
+        f"{_seed_text(_seed_list(args))}, {args.steps} steps each): {counts['complete']} "
+        f"complete (skipped), {counts['resume']} to resume, {counts['new']} new; backend "
+        f"{args.backend}, {workers} workers",
         flush=True,
     )
     runs_bar = tqdm(total=len(tasks), initial=counts["complete"], desc="runs", position=0)
@@ -154,7 +230,7 @@ def _run(args: argparse.Namespace) -> int:
             step_bars[name] = tqdm(total=total, desc=name, position=slot, leave=False)
         step_bars[name].update(steps - step_bars[name].n)
 
-    failed = []
+    failed, held = [], []
 
     def on_done(task: RunTask, outcome: dict[str, Any]) -> None:
         runs_bar.update(1)
@@ -164,14 +240,19 @@ def _run(args: argparse.Namespace) -> int:
         if outcome["status"] == "failed":
             failed.append(outcome)
             tqdm.write(f"FAILED {task.name}:\n{outcome['error']}")
+        elif outcome["status"] == "held":  # taken by another gcg-bench since the check above
+            held.append(outcome)
+            tqdm.write(f"HELD {task.name}, left to its holder: {outcome['error']}")
         else:
             tqdm.write(f"{outcome['status']}: {task.name} -> {outcome['path']}")
 
-    workers = min(args.workers, max(1, len(todo)))
     BACKENDS[args.backend](todo, workers, on_progress, on_done, address=args.address)
     runs_bar.close()
-    if failed:
-        print(f"{len(failed)} of {len(todo)} runs failed: " + ", ".join(f["name"] for f in failed))
+    if failed or held:
+        for kind, outcomes in (("failed", failed), ("held by another process", held)):
+            if outcomes:
+                names = ", ".join(o["name"] for o in outcomes)
+                print(f"{len(outcomes)} of {len(todo)} runs {kind}: {names}")
         return 1
     print(f"all {len(tasks)} runs complete; next: gcg-bench report {args.out}")
     return 0
@@ -215,7 +296,7 @@ def main(argv: list[str] | None = None) -> int:
     handler = {"run": _run, "report": _report, "list": _list}[args.command]
     try:
         return handler(args)
-    except (ValueError, FileNotFoundError) as error:
+    except (ValueError, FileNotFoundError, RunHeldError) as error:
         parser.exit(2, f"gcg-bench {args.command}: error: {error}\n")
     except KeyboardInterrupt:
         parser.exit(130, "interrupted: run the same command again to resume\n")

@@ -4,9 +4,12 @@ Layout under the output folder::
 
     <out>/<env>/<algo>/seed_<n>.json     the finished run (``status: "complete"``)
     <out>/<env>/<algo>/seed_<n>.ckpt/    the last checkpoint of an unfinished run
+    <out>/<env>/<algo>/seed_<n>.lock     held while a process trains the run (:func:`hold_run`)
 
 A file that does not parse, misses a field, or disagrees with its own path is reported with
-:class:`CorruptResultError`, never used.
+:class:`CorruptResultError`, never used. A run has one writer at a time: the process that trains
+it holds an exclusive ``flock`` on its lock file, and a second one is refused with
+:class:`RunHeldError` naming the holder.
 
 :func:`atomic_write`, :func:`atomic_write_json` and :func:`machine` are also what the measurement
 scripts in the checkout's ``benchmarks/`` use to write their JSON and describe the machine.
@@ -14,23 +17,31 @@ scripts in the checkout's ``benchmarks/`` use to write their JSON and describe t
 
 from __future__ import annotations
 
+import datetime as dt
 import json
 import os
 import platform
 import shutil
-from collections.abc import Callable, Iterable
+import socket
+import sys
+from collections.abc import Callable, Iterable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, Any, TypeVar
 
 __all__ = [
     "SCHEMA",
     "CorruptResultError",
+    "RunHeldError",
     "atomic_write",
     "atomic_write_json",
     "check_each",
     "checkpoint_dir",
+    "hold_run",
+    "holder_of",
     "load_result",
     "load_results",
+    "lock_path",
     "machine",
     "replace_dir",
     "result_path",
@@ -62,12 +73,111 @@ class CorruptResultError(ValueError):
     """A result or checkpoint file that cannot be trusted; the message names file and reason."""
 
 
+class RunHeldError(RuntimeError):
+    """Another live process trains this run; the message names it (pid, host) and the lock."""
+
+
 def result_path(out: Path, env_id: str, algo: str, seed: int) -> Path:
     return Path(out) / env_id / algo / f"seed_{seed}.json"
 
 
 def checkpoint_dir(out: Path, env_id: str, algo: str, seed: int) -> Path:
     return result_path(out, env_id, algo, seed).with_suffix(".ckpt")
+
+
+def lock_path(out: Path, env_id: str, algo: str, seed: int) -> Path:
+    return result_path(out, env_id, algo, seed).with_suffix(".lock")
+
+
+def _holder_text(fd: int) -> str:
+    """Who holds the lock of ``fd``, from what the holder wrote into it."""
+    try:
+        holder = json.loads(os.pread(fd, 4096, 0))
+        return f"pid {holder['pid']} on host {holder['host']} since {holder['since']}"
+    except (OSError, ValueError, KeyError, TypeError):  # locked, not written yet
+        return "a process that has not written its pid yet"
+
+
+def _held_error(path: Path, fd: int) -> RunHeldError:
+    return RunHeldError(
+        f"{path.parent.parent.name}/{path.parent.name}/{path.stem} is being trained by "
+        f"{_holder_text(fd)} (lock {path}): let it finish or stop that process, then run again"
+    )
+
+
+def _same_file(fd: int, path: Path) -> bool:
+    """Whether ``path`` still names the file open as ``fd`` (a holder removes it when done)."""
+    try:
+        found, held = os.stat(path), os.fstat(fd)
+    except FileNotFoundError:
+        return False
+    return (found.st_dev, found.st_ino) == (held.st_dev, held.st_ino)
+
+
+if sys.platform == "win32":  # no flock: one writer per run is not enforced there
+
+    @contextmanager
+    def hold_run(path: Path) -> Iterator[None]:
+        yield
+
+    def holder_of(path: Path) -> str | None:
+        return None
+
+else:
+    import fcntl
+
+    @contextmanager
+    def hold_run(path: Path) -> Iterator[None]:
+        """Hold the run's lock file ``path`` (:func:`lock_path`) while the body runs: an
+        exclusive ``flock`` that the kernel releases when this process ends, however it ends, so
+        a hold left by a dead process is taken over. The file holds this process's pid, host and
+        start time for :class:`RunHeldError`; it is removed when the body is done.
+
+        :raises RunHeldError: another live process holds it.
+        """
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        while True:
+            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                error = _held_error(path, fd)
+                os.close(fd)
+                raise error from None
+            if _same_file(fd, path):
+                break
+            os.close(fd)  # locked a file its holder had just removed: take the new one
+        try:
+            since = dt.datetime.now().astimezone().isoformat(timespec="seconds")
+            holder = {"pid": os.getpid(), "host": socket.gethostname(), "since": since}
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, json.dumps(holder).encode(), 0)
+            yield
+        finally:
+            path.unlink(missing_ok=True)  # while still held: a waiting opener sees it go
+            os.close(fd)
+
+    def holder_of(path: Path) -> str | None:
+        """The one-line refusal if a live process holds the lock file ``path``, else None.
+
+        A lock file left by a dead holder is removed. Nothing is created.
+        """
+        path = Path(path)
+        try:
+            fd = os.open(path, os.O_RDWR)
+        except FileNotFoundError:
+            return None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return str(_held_error(path, fd))
+        else:
+            if _same_file(fd, path):
+                path.unlink()  # stale: its holder died
+            return None
+        finally:
+            os.close(fd)
 
 
 def atomic_write(path: Path, write: Callable[[IO[bytes]], object]) -> None:

@@ -72,7 +72,7 @@ def test_evaluation_runs_the_episodes_side_by_side_and_leaves_the_random_streams
 
 
 TINY = [
-    "run", "--envs", "GCGHallwayDiscrete-v0", "--algos", "gcg", "--seeds", "1",
+    "run", "--envs", "GCGHallwayDiscrete-v0", "--algos", "gcg", "--seeds", "0",
     "--eval-every", "60", "--eval-episodes", "1", "--eval-max-steps", "30", "--threads", "1",
     "--workers", "1", "--set", "gcg.num_samples=8", "--set", "gcg.learning_starts=50",
     "--set", "gcg.buffer_size=2000",
