@@ -28,10 +28,8 @@ import sys
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from gcg_bench.backends import BACKENDS
-from gcg_bench.hyperparams import HYPERPARAMS_DIR, load_hyperparams, parse_overrides
+from gcg_bench.hyperparams import load_hyperparams, parse_overrides, sections
 from gcg_bench.registry import ALGOS, ENVS, check_supported
 from gcg_bench.results import RunHeldError, check_each, holder_of, load_results
 from gcg_bench.runner import RunTask, check_build, task_status
@@ -269,14 +267,11 @@ def _report(args: argparse.Namespace) -> int:
 def _list(_: argparse.Namespace) -> int:
     print("algorithms (hyperparameters: gcg_bench/hyperparams/<algo>.yml):")
     for name, spec in ALGOS.items():
-        data = yaml.safe_load((HYPERPARAMS_DIR / f"{name}.yml").read_text())
         print(f"  {name:13s} {spec.description}")
         actions = "/".join(sorted(spec.actions))
         print(f"  {'':13s} {spec.cls}, fixed {spec.fixed}, actions: {actions}")
-        print(f"  {'':13s} default: {data['default']}")
-        for env_id, section in data.items():
-            if env_id != "default" and section:
-                print(f"  {'':13s} {env_id}: {section}")
+        for env_id, section in sections(name).items():
+            print(f"  {'':13s} {env_id}: {section}")
     print("envs:")
     for env_id, env_spec in ENVS.items():
         runs = sorted(a for a, s in ALGOS.items() if env_spec.actions in s.actions)
