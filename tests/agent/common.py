@@ -41,3 +41,22 @@ def speed_env() -> gym.Env:
 def sequences(n: int = 6, horizon: int = 4, dim: int = 2, seed: int = 0) -> np.ndarray:
     """``n`` uniform action sequences (n, horizon, dim) in [-1, 1], float32."""
     return np.random.default_rng(seed).uniform(-1, 1, (n, horizon, dim)).astype(np.float32)
+
+
+class Crashes(gym.Wrapper):
+    """Reports ``info["collision"]``, as GCG needs: every other episode ends in a collision at
+    its 7th step (of SB3's FakeImageEnv, IdentityEnv, ...: any env that counts
+    ``unwrapped.current_step``), the others run into the env's own episode end."""
+
+    def __init__(self, env: gym.Env) -> None:
+        super().__init__(env)
+        self.episodes = 0
+
+    def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
+        self.episodes += 1
+        return self.env.reset(**kwargs)
+
+    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        collision = self.episodes % 2 == 0 and self.env.unwrapped.current_step == 7
+        return obs, reward, terminated or collision, truncated, {**info, "collision": collision}

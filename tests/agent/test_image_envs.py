@@ -16,6 +16,7 @@ from stable_baselines3.common.envs import FakeImageEnv
 from stable_baselines3.common.vec_env import DummyVecEnv, VecFrameStack
 
 from gcg_agent import GCG
+from tests.agent.common import Crashes
 
 HEIGHT, WIDTH = 36, 64  # the hallway's camera; NatureCNN's strides leave a 1 x 4 grid
 SMALL = dict(
@@ -27,24 +28,6 @@ SMALL = dict(
     horizon=4,
     seed=0,
 )
-
-
-class Crashes(gym.Wrapper):
-    """Reports ``info["collision"]``, as GCG needs: every other episode ends in a collision at
-    its 7th step, the others run into FakeImageEnv's 10-step time limit."""
-
-    def __init__(self, env: gym.Env) -> None:
-        super().__init__(env)
-        self.episodes = 0
-
-    def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
-        self.episodes += 1
-        return self.env.reset(**kwargs)
-
-    def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
-        obs, reward, terminated, truncated, info = self.env.step(action)
-        collision = self.episodes % 2 == 0 and self.env.unwrapped.current_step == 7
-        return obs, reward, terminated or collision, truncated, {**info, "collision": collision}
 
 
 def fake_image_env(n_channels: int, channel_first: bool = False, discrete: bool = True) -> gym.Env:
