@@ -86,7 +86,6 @@ def _end_with_parent() -> None:
 
 
 def _exit_when_closed(sentinel: Any) -> None:
-    return  # EXPERIMENT
     multiprocessing.connection.wait([sentinel])
     os._exit(1)  # no cleanup: the run's last checkpoint is what a rerun resumes from
 

@@ -439,12 +439,13 @@ def check_build(algo: str, env_id: str, hyperparams: dict[str, Any]) -> None:
         and value that do not fit the annotation, else the error's type and text.
     """
     import torch as th
+
+    streams = random.getstate(), np.random.get_state(), th.get_rng_state()
     from stable_baselines3.common.env_util import make_vec_env
 
     cls: Any = ALGOS[algo].load_class()
     kwargs = constructor_kwargs(algo, env_id, hyperparams)
     wrong = _wrong_type(cls, kwargs)
-    streams = random.getstate(), np.random.get_state(), th.get_rng_state()
     vec_env = make_vec_env(lambda: make_env(env_id), n_envs=int(hyperparams.get("n_envs", 1)))
     try:
         try:
