@@ -86,14 +86,14 @@ def test_sigkill_of_gcg_bench_ends_its_workers_and_the_rerun_completes_the_run_a
             os.killpg(proc.pid, signal.SIGKILL)
         proc.wait()
     before = json.loads(state.read_text())
-    assert 100 <= before["num_timesteps"] < 400
+    assert before["num_timesteps"] in (50, 100)  # a checkpoint before the end
     path = result_path(tmp_path, ENV, "gcg", 0)
     assert not path.exists()
     assert lock.exists() and holder_of(lock) is None  # the dead worker's hold: stale
     assert main(["run", "--out", str(tmp_path), *ARGS]) == 0  # takes it over
     (result,) = load_results(tmp_path)
     assert result["resumed"] is True
-    assert [p["env_steps"] for p in result["curve"]] == [100, 200, 300, 400]
+    assert [p["env_steps"] for p in result["curve"]] == [50, 100, 150]
     kept = len(before["curve"])
     assert result["curve"][:kept] == before["curve"]  # the points before the kill are kept
     assert result["collision_steps"][: len(before["collision_steps"])] == before["collision_steps"]
