@@ -19,7 +19,7 @@ import gymnasium as gym
 from gcg_envs.config import default_config
 
 __all__ = ["ENV_IDS", "ENV_IDS_3D", "__version__", "default_config", "register_envs"]
-__version__ = "0.1.0"
+__version__ = "0.2.0"
 
 #: The 2D env ids and their entry points (pymunk: always importable).
 ENV_IDS: dict[str, str] = {

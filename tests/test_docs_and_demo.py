@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
+import importlib.metadata
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
+
+import gcg_envs
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -103,3 +107,18 @@ def test_gcg_bench_guide_names_every_algorithm_and_env():
     guide = (ROOT / "docs" / "gcg-bench.md").read_text()
     for name in [*ALGOS, *ENVS]:
         assert f"`{name}`" in guide
+
+
+def test_one_version_in_the_package_the_changelog_and_the_citation():
+    """gcg_envs.__version__ is the version pip installs (pyproject reads it), the changelog's
+    newest section and the citation's."""
+    version = gcg_envs.__version__
+    assert importlib.metadata.version("gcg-nav") == version
+    changelog = (ROOT / "CHANGELOG.md").read_text()
+    sections = re.findall(r"^## (\d+\.\d+\.\d+) \((\d{4}-\d{2}-\d{2})\)$", changelog, re.M)
+    assert sections[0][0] == version and sections[-1][0] == "0.1.0"
+    for heading in re.findall(r"^### (.+)$", changelog, re.M):
+        assert heading in ("Added", "Changed", "Removed", "Fixed"), heading
+    citation = (ROOT / "CITATION.cff").read_text()
+    assert f"\nversion: {version}\n" in citation
+    assert f"\ndate-released: {sections[0][1]}\n" in citation
