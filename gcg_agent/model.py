@@ -20,6 +20,7 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor, create_mlp
+from stable_baselines3.common.type_aliases import PyTorchObs
 from torch import nn
 
 __all__ = ["GCGModel", "GCGNetwork", "State"]
@@ -75,8 +76,9 @@ class GCGNetwork(nn.Module):
         self.b_head = nn.Sequential(*create_mlp(rnn_units, 1, head_net_arch, activation_fn))
         self.rnn_units = rnn_units
 
-    def encode(self, inputs: th.Tensor) -> tuple[th.Tensor, th.Tensor]:
-        """Initial LSTM state (h0, c0), each (N, U), of preprocessed observations (N, ...)."""
+    def encode(self, inputs: PyTorchObs) -> tuple[th.Tensor, th.Tensor]:
+        """Initial LSTM state (h0, c0), each (N, U), of preprocessed observations (N, ...), or
+        a dict of them by key (Dict spaces)."""
         features = self.features_extractor(inputs)
         h0, c0 = self.initial_state(self.obs_net(features)).chunk(2, dim=-1)
         return th.tanh(h0).contiguous(), c0.contiguous()
@@ -142,7 +144,7 @@ class GCGModel(nn.Module):
         """``members`` as the type checker should see it (the ModuleList itself)."""
         return cast("list[GCGNetwork]", self.members)
 
-    def encode(self, inputs: th.Tensor) -> State:
+    def encode(self, inputs: PyTorchObs) -> State:
         """Initial LSTM states (h0, c0), each (B, N, U), of preprocessed observations."""
         states = [member.encode(inputs) for member in self._members]
         return th.stack([s[0] for s in states]), th.stack([s[1] for s in states])

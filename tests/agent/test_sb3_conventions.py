@@ -4,6 +4,7 @@ refused. (GCG("CnnPolicy", env) with default settings on any image env: test_ima
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
@@ -16,6 +17,8 @@ from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize, VecTrans
 
 from gcg_agent import GCG, CnnPolicy, GCGPolicy, MlpPolicy
 from tests.agent.common import DEPTH_ENV, tiny
+
+ROOT = Path(__file__).resolve().parents[2]
 
 PLANNERS: dict[str, dict[str, Any]] = {
     "random_shooting": {"planner_kwargs": {"hold": 2}},
@@ -148,3 +151,25 @@ def test_vec_normalize_is_refused_with_a_clear_message(tmp_path):
     with pytest.raises(ValueError, match="VecNormalize"):
         model.set_env(normalized)
     model.set_env(DummyVecEnv([depth_env]))  # any other env is fine
+
+
+def test_policy_kwargs_are_the_users_and_0_1_0_files_still_load(tmp_path):
+    """SB3 stores policy_kwargs as given and compares them on load; GCG's own settings are not
+    among them. The pretrained model of record (saved by 0.1.0 with GCG's settings inside
+    policy_kwargs) loads with its settings."""
+    env = gym.make("GCGHallway-v0")
+    model = tiny(env, policy_kwargs={"net_arch": [32]}, num_samples=24)
+    assert model.policy_kwargs == {"net_arch": [32]}
+    assert model.policy.num_samples == 24 and model.policy.net_arch == [32]
+    model.save(tmp_path / "m")
+    loaded = GCG.load(tmp_path / "m", env=env, policy_kwargs={"net_arch": [32]})
+    assert loaded.policy_kwargs == {"net_arch": [32]} and loaded.policy.num_samples == 24
+    with pytest.raises(ValueError, match="do not equal the stored policy kwargs"):
+        GCG.load(tmp_path / "m", env=env, policy_kwargs={"net_arch": [64]})  # SB3's own check
+    with pytest.raises(ValueError, match=r"policy_kwargs\['horizon'\] = 5 is not allowed.*"):
+        tiny(env, policy_kwargs={"horizon": 5})
+    pretrained = GCG.load(ROOT / "docs/results/pretrained/gcg_GCGHallway-v0.zip", env=env)
+    assert pretrained.policy_kwargs == {}
+    assert (pretrained.horizon, pretrained.policy.num_samples) == (16, 256)
+    assert pretrained.policy.planner_kwargs == {"hold": 2}
+    assert pretrained.policy.model_average is not None  # average_tau 0.001
