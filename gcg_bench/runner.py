@@ -406,15 +406,29 @@ def _describe(hint: Any, article: bool = True) -> str:
     return f"a {inner}" if article else inner
 
 
+def _hint(init: Any, key: str) -> Any:
+    """The annotation of ``init``'s parameter ``key``, resolved alone: resolving all at once
+    fails on any that does not resolve (SB3's ``GymEnv`` holds a forward reference to
+    ``"VecEnv"`` that resolves only where ``VecEnv`` is imported). ``Any`` if it does not."""
+    annotations = getattr(init, "__annotations__", {})
+    if key not in annotations:
+        return Any
+
+    def one() -> None: ...
+
+    one.__annotations__ = {key: annotations[key]}
+    try:
+        return typing.get_type_hints(one, globalns=getattr(init, "__globals__", None))[key]
+    except Exception:  # unresolvable: the build alone checks this value
+        return Any
+
+
 def _wrong_type(cls: type, kwargs: dict[str, Any]) -> str | None:
     """The first argument whose value does not fit ``cls``'s annotation, in one line, or None."""
-    try:
-        hints = typing.get_type_hints(cls.__init__)  # type: ignore[misc]
-    except Exception:  # an annotation that does not resolve: the build alone checks
-        return None
     for key, value in kwargs.items():
-        if key in hints and not _matches(value, hints[key]):
-            return f"{key} = {value!r} is not allowed: must be {_describe(hints[key])}"
+        hint = _hint(cls.__init__, key)  # type: ignore[misc]
+        if not _matches(value, hint):
+            return f"{key} = {value!r} is not allowed: must be {_describe(hint)}"
     return None
 
 
