@@ -446,7 +446,8 @@ def check_build(algo: str, env_id: str, hyperparams: dict[str, Any]) -> None:
     constructor's checks, then ``_setup_model``: policy, planner, replay buffer, schedules), with
     a replay buffer of at most ``_CHECK_BUFFER_SIZE`` transitions and no optimizer; then check
     every value against the constructor's annotations, since SB3 reads some only in ``learn``.
-    Leaves the global random streams as they were.
+    Builds with one torch thread; leaves the thread count and the global random streams as they
+    were.
 
     :raises ValueError: ``"<algo> on <env_id>: <message>"``: the algorithm's own message where it
         raises a ``ValueError`` (GCG's name the key, the value and what is allowed), else the key
@@ -460,6 +461,8 @@ def check_build(algo: str, env_id: str, hyperparams: dict[str, Any]) -> None:
     cls: Any = ALGOS[algo].load_class()
     kwargs = constructor_kwargs(algo, env_id, hyperparams)
     wrong = _wrong_type(cls, kwargs)
+    threads = th.get_num_threads()
+    th.set_num_threads(1)  # tiny convolutions (SB3's NatureCNN sizes itself): threads only cost
     vec_env = make_vec_env(lambda: make_env(env_id), n_envs=int(hyperparams.get("n_envs", 1)))
     try:
         try:
@@ -476,6 +479,7 @@ def check_build(algo: str, env_id: str, hyperparams: dict[str, Any]) -> None:
         raise ValueError(f"{algo} on {env_id}: {message}") from None
     finally:
         vec_env.close()
+        th.set_num_threads(threads)
         random.setstate(streams[0])
         np.random.set_state(streams[1])
         th.set_rng_state(streams[2])
