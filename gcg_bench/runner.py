@@ -463,8 +463,10 @@ def check_build(algo: str, env_id: str, hyperparams: dict[str, Any]) -> None:
     wrong = _wrong_type(cls, kwargs)
     threads = th.get_num_threads()
     th.set_num_threads(1)  # tiny convolutions (SB3's NatureCNN sizes itself): threads only cost
-    vec_env = make_vec_env(lambda: make_env(env_id), n_envs=int(hyperparams.get("n_envs", 1)))
+    vec_env = None
     try:
+        n_envs = int(hyperparams.get("n_envs", 1))
+        vec_env = make_vec_env(lambda: make_env(env_id), n_envs=n_envs)  # e.g. no highway-env
         try:
             _build_to_check(cls, vec_env, kwargs, stand_in=True)
         except Exception as error:
@@ -478,7 +480,8 @@ def check_build(algo: str, env_id: str, hyperparams: dict[str, Any]) -> None:
         message = wrong or f"{type(error).__name__}: {_one_line(error)}"
         raise ValueError(f"{algo} on {env_id}: {message}") from None
     finally:
-        vec_env.close()
+        if vec_env is not None:
+            vec_env.close()
         th.set_num_threads(threads)
         random.setstate(streams[0])
         np.random.set_state(streams[1])
