@@ -172,15 +172,14 @@ def _dict_summary(dicts: Iterable[dict[str, Any]], sep: str) -> str:
 
 def _commands(results: list[dict[str, Any]]) -> list[str]:
     """The runs' commands, those that differ only in ``--seeds`` merged into one that names
-    all their seeds (``--seeds 10, ... --seeds 11,`` -> ``--seeds 10,11``; one seed keeps its
-    comma, since ``--seeds 10`` means seeds 0-9)."""
+    all their seeds (``--seeds 10 ... --seeds 11,`` -> ``--seeds 10,11``)."""
     slot = "--seeds \0"  # a placeholder no command holds (``--set`` values may hold braces)
     seeds: dict[str, set[int]] = {}
     for r in results:
         command = r.get("command") or "n/a"
         seeds.setdefault(re.sub(r"--seeds \S+", slot, command), set()).add(r["seed"])
     return [
-        c.replace(slot, "--seeds " + ",".join(map(str, sorted(s))) + ("," if len(s) == 1 else ""))
+        c.replace(slot, "--seeds " + ",".join(map(str, sorted(s))))
         for c, s in seeds.items()
     ]
 

@@ -228,12 +228,12 @@ def test_the_header_merges_commands_that_differ_only_in_their_seeds(tmp_path):
     for r in results:
         r["command"] = f"gcg-bench run --algos {r['algo']} --envs {r['env']} --seeds {r['seed']},"
     alone, plain = results[0], results[1]
-    alone["command"] += " --set gcg.planner_kwargs={hold: 2}"  # alone: one seed, comma kept
+    alone["command"] += " --set gcg.planner_kwargs={hold: 2}"  # alone: one seed
     plain["command"] = "gcg-bench run --steps 3000"  # no --seeds: kept as it is
     report = write_report(tmp_path, results, reference_algo="gcg").read_text()
     assert "- Command (6 distinct):" in report  # 2 algos x 2 envs, and the two above
     assert f"`gcg-bench run --algos {alone['algo']} --envs {alone['env']} --seeds " in report
-    assert f"--seeds {alone['seed']}, --set gcg.planner_kwargs={{hold: 2}}`" in report
+    assert f"--seeds {alone['seed']} --set gcg.planner_kwargs={{hold: 2}}`" in report
     assert "`gcg-bench run --steps 3000`" in report
     for env in ("EnvA-v0", "EnvB-v0"):
         for algo in ("gcg", "dqn"):
