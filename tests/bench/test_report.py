@@ -238,7 +238,7 @@ def test_the_header_merges_commands_that_differ_only_in_their_seeds(tmp_path):
     for env in ("EnvA-v0", "EnvB-v0"):
         for algo in ("gcg", "dqn"):
             seeds = [r["seed"] for r in results[2:] if (r["env"], r["algo"]) == (env, algo)]
-            listed = ",".join(map(str, sorted(seeds))) + ("," if len(seeds) == 1 else "")
+            listed = ",".join(map(str, sorted(seeds)))
             assert f"`gcg-bench run --algos {algo} --envs {env} --seeds {listed}`" in report
 
 
