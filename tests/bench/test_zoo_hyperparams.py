@@ -13,6 +13,7 @@ import json
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import gymnasium as gym
 import pytest
@@ -21,7 +22,7 @@ import yaml
 from gcg_bench import hyperparams as hp
 from gcg_bench.registry import ALGOS, ENVS
 
-ExperimentManager = pytest.importorskip("rl_zoo3.exp_manager").ExperimentManager
+exp_manager = pytest.importorskip("rl_zoo3.exp_manager")
 
 PAIRS = [
     (algo, env_id)
@@ -37,7 +38,7 @@ ZOO_RUNNER_KEYS = ("n_timesteps", "n_envs")
 ZOO_SCHEDULES = ("learning_rate", "clip_range", "clip_range_vf", "delta_std")
 
 
-def _zoo_manager(algo: str, env_id: str, log_folder: Path, monkeypatch) -> ExperimentManager:
+def _zoo_manager(algo: str, env_id: str, log_folder: Path, monkeypatch) -> Any:
     """The zoo's ``ExperimentManager`` as ``train.py`` builds it for ``--algo <algo> --env
     <env_id> --conf-file hyperparams/<algo>.yml``."""
     env = ENVS[env_id]
@@ -47,7 +48,7 @@ def _zoo_manager(algo: str, env_id: str, log_folder: Path, monkeypatch) -> Exper
     zoo_algo = ZOO_ALGOS.get(ALGOS[algo].cls, "dqn")
     conf_file = str(hp.HYPERPARAMS_DIR / f"{algo}.yml")
     args = argparse.Namespace(algo=zoo_algo, env=env_id, conf_file=conf_file)
-    return ExperimentManager(args, zoo_algo, env_id, str(log_folder), config=conf_file)
+    return exp_manager.ExperimentManager(args, zoo_algo, env_id, str(log_folder), config=conf_file)
 
 
 @pytest.mark.parametrize(("algo", "env_id"), PAIRS)
