@@ -178,10 +178,7 @@ def _commands(results: list[dict[str, Any]]) -> list[str]:
     for r in results:
         command = r.get("command") or "n/a"
         seeds.setdefault(re.sub(r"--seeds \S+", slot, command), set()).add(r["seed"])
-    return [
-        c.replace(slot, "--seeds " + ",".join(map(str, sorted(s))))
-        for c, s in seeds.items()
-    ]
+    return [c.replace(slot, "--seeds " + ",".join(map(str, sorted(s)))) for c, s in seeds.items()]
 
 
 def _header(
