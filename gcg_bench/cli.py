@@ -29,10 +29,11 @@ from pathlib import Path
 from typing import Any
 
 from gcg_bench.backends import BACKENDS
+from gcg_bench.build_check import check_build
 from gcg_bench.hyperparams import load_hyperparams, parse_overrides, sections
 from gcg_bench.registry import ALGOS, ENVS, check_supported
 from gcg_bench.results import RunHeldError, check_each, holder_of, load_results
-from gcg_bench.runner import RunTask, check_build, task_status
+from gcg_bench.runner import RunTask, task_status
 
 __all__ = ["main"]
 
@@ -179,7 +180,7 @@ def _plan(args: argparse.Namespace) -> list[RunTask]:
 
 def _check_builds(tasks: list[RunTask]) -> None:
     """Build every planned (algo, env) once with its merged hyperparameters (a few tenths of a
-    second each, :func:`gcg_bench.runner.check_build`).
+    second each, :func:`gcg_bench.build_check.check_build`).
 
     :raises ValueError: ``"<algo> on <env>: <message>"`` for the first one that cannot be built.
     """
