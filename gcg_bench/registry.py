@@ -129,6 +129,7 @@ ENVS: dict[str, EnvSpec] = {
     for spec in (
         EnvSpec("GCGHallwayDiscrete-v0", "gcg_envs", "discrete"),
         EnvSpec("GCGHallway-v0", "gcg_envs", "continuous"),
+        EnvSpec("GCGHallwayEmpty-v0", "gcg_envs", "continuous"),
         EnvSpec(
             "GCGHallway-v0-speed",
             "gcg_envs",

@@ -35,9 +35,10 @@ highway-fast-v0:
   learning_starts: 200
   exploration_schedule: [[0, 1.0], [10500, 0.05]]
 # The other envs (not tuned here): `.defaults` at the 50k-step budget.
-GCGHallway-v0:
+GCGHallway-v0: &hallway
   <<: *defaults
   n_timesteps: 50000
+GCGHallwayEmpty-v0: *hallway
 GCGHallway-v0-speed:
   <<: *defaults
   n_timesteps: 50000

@@ -41,7 +41,7 @@ highway-fast-v0:
 # the first 20000 steps, random shooting that holds each sampled action for 2 steps, and
 # deterministic predictions (evaluation) with a running average of the weights over about 1000
 # gradient steps; batch_size and buffer_size from `.defaults`. The one place these numbers live.
-GCGHallway-v0:
+GCGHallway-v0: &record
   <<: *defaults
   n_timesteps: 50000
   num_samples: 256
@@ -50,13 +50,12 @@ GCGHallway-v0:
   learning_starts: 20000
   average_tau: 0.001
   gradient_steps: 1
-# The other envs (not tuned here): `.defaults` at the 50k-step budget.
+# The other envs (not tuned here): the settings of record of GCGHallway-v0, unchanged, so that the
+# GCG-Nav 50k table also shows whether they transfer (docs/protocol.md).
+GCGHallwayEmpty-v0: *record
+GCGHallway3D-v0: *record
+GCGForest3D-v0: *record
+# GCGHallway-v0 with continuous speed (gcg-bench's name; not tuned): `.defaults` at 50k steps.
 GCGHallway-v0-speed:
-  <<: *defaults
-  n_timesteps: 50000
-GCGHallway3D-v0:
-  <<: *defaults
-  n_timesteps: 50000
-GCGForest3D-v0:
   <<: *defaults
   n_timesteps: 50000

@@ -41,13 +41,11 @@ highway-fast-v0:
   gamma: 0.8
   clip_range: 0.2
   ent_coef: 0.0
-# The other envs (not tuned here): `.defaults` at the 50k-step budget.
+# The other hallways and the forest (not tuned here): GCGHallway-v0's choice, unchanged.
+GCGHallwayEmpty-v0: *one_env
+GCGHallway3D-v0: *one_env
+GCGForest3D-v0: *one_env
+# GCGHallway-v0 with continuous speed (gcg-bench's name; not tuned): `.defaults` at 50k steps.
 GCGHallway-v0-speed:
-  <<: *defaults
-  n_timesteps: 50000
-GCGHallway3D-v0:
-  <<: *defaults
-  n_timesteps: 50000
-GCGForest3D-v0:
   <<: *defaults
   n_timesteps: 50000
