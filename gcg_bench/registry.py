@@ -120,7 +120,11 @@ ALGOS: dict[str, AlgoSpec] = {
                  "SB3 DQN (double Q off, 1-step)"),
         AlgoSpec("dqn-nstep", "stable_baselines3:DQN", {"n_steps": 5}, frozenset({"discrete"}),
                  None, "SB3 DQN with 5-step returns"),
+        AlgoSpec("qrdqn", "sb3_contrib:QRDQN", {}, frozenset({"discrete"}), None,
+                 "sb3-contrib QR-DQN (distributional DQN, 200 quantiles)"),
         AlgoSpec("ppo", "stable_baselines3:PPO", {}, _ALL, None, "SB3 PPO"),
+        AlgoSpec("sac", "stable_baselines3:SAC", {}, frozenset({"continuous", "speed"}), None,
+                 "SB3 SAC"),
     )
 }  # fmt: skip
 

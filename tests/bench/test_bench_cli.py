@@ -120,7 +120,7 @@ def test_unsupported_pairs_and_bad_settings_fail_before_any_run(tmp_path, capsys
     gcg_message = "learning_starts = 'abc' is not allowed: must be an integer >= 0"  # GCG's own
     for argv, message in [
         (["--algos", "dqn", "--envs", "GCGHallway-v0"], "dqn cannot run on GCGHallway-v0"),
-        (["--algos", "sac"], "algorithm 'sac' is not known"),
+        (["--algos", "td3"], "algorithm 'td3' is not known"),
         (["--algos", "gcg", "--set", "gcg.num_sampels=3"], "['num_sampels'] not accepted"),
         (["--algos", "gcg", "--set", "ppo.n_steps=3"], "ppo is not among the selected"),
         (["--algos", "gcg", "--set", "gcg.learning_starts=abc"],

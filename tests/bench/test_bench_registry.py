@@ -126,8 +126,8 @@ def test_algo_kwargs_give_the_settings_of_record_for_gcg_on_the_hallway():
     assert "n_envs" not in hp.algo_kwargs("ppo", "GCGHallway-v0")  # a runner key
     with pytest.raises(ValueError, match="dqn cannot run on GCGHallway-v0"):
         hp.algo_kwargs("dqn", "GCGHallway-v0")
-    with pytest.raises(ValueError, match="algorithm 'sac' is not known"):
-        hp.algo_kwargs("sac", "GCGHallway-v0")
+    with pytest.raises(ValueError, match="algorithm 'td3' is not known"):
+        hp.algo_kwargs("td3", "GCGHallway-v0")
 
 
 @pytest.mark.parametrize("env_id", ["GCGHallwayDiscrete-v0", "highway-fast-v0"])

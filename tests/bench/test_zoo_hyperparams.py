@@ -31,7 +31,12 @@ PAIRS = [
     if env.actions in spec.actions
 ]
 #: The algorithms of ours that the zoo trains, by the zoo's name; it has no GCG.
-ZOO_ALGOS = {"stable_baselines3:DQN": "dqn", "stable_baselines3:PPO": "ppo"}
+ZOO_ALGOS = {
+    "stable_baselines3:DQN": "dqn",
+    "stable_baselines3:PPO": "ppo",
+    "stable_baselines3:SAC": "sac",
+    "sb3_contrib:QRDQN": "qrdqn",
+}
 #: Keys the zoo takes out of a section before it calls the constructor.
 ZOO_RUNNER_KEYS = ("n_timesteps", "n_envs")
 #: Keys the zoo turns into constant schedules (a float stays what it means).
