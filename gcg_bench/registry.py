@@ -95,6 +95,7 @@ class DistanceInfo(gym.Wrapper):
 
 
 _GCG = "gcg_agent:GCG"
+_REFERENCE = "gcg_bench.reference:ReferenceAgent"
 _ALL = frozenset({"discrete", "continuous", "speed"})
 _SPEED = frozenset({"speed"})
 
@@ -123,6 +124,10 @@ ALGOS: dict[str, AlgoSpec] = {
         AlgoSpec("qrdqn", "sb3_contrib:QRDQN", {}, frozenset({"discrete"}), None,
                  "sb3-contrib QR-DQN (distributional DQN, 200 quantiles)"),
         AlgoSpec("ppo", "stable_baselines3:PPO", {}, _ALL, None, "SB3 PPO"),
+        AlgoSpec("random", _REFERENCE, {}, _ALL, None,
+                 "uniformly random actions (a reference line; learns nothing)"),
+        AlgoSpec("scripted", _REFERENCE, {}, _ALL, None, "steers towards the most open image "
+                 "column (gcg_envs.scripted; a reference line, learns nothing)"),
         AlgoSpec("sac", "stable_baselines3:SAC", {}, frozenset({"continuous", "speed"}), None,
                  "SB3 SAC"),
     )

@@ -14,7 +14,8 @@ def test_every_hyperparameter_file_loads_for_every_supported_env(algo):
     for env_id, spec in ENVS.items():
         if spec.actions in ALGOS[algo].actions:
             params = hp.load_hyperparams(algo, env_id)
-            assert params["policy"] == "CnnPolicy" and params["n_envs"] >= 1
+            assert params["policy"] in ALGOS[algo].load_class().policy_aliases
+            assert params["n_envs"] >= 1
 
 
 @pytest.mark.parametrize("algo", sorted(ALGOS))
@@ -25,7 +26,8 @@ def test_every_algorithm_builds_from_its_hyperparameters_on_the_hallways(algo):
         if ENVS[env_id].actions not in ALGOS[algo].actions:
             continue
         env = make_env(env_id)
-        kwargs = hp.algo_kwargs(algo, env_id, {"buffer_size": 100} if algo != "ppo" else None)
+        small = {"buffer_size": 100} if "buffer_size" in hp.sections(algo)[env_id] else None
+        kwargs = hp.algo_kwargs(algo, env_id, small)
         ALGOS[algo].load_class()(env=env, device="cpu", **kwargs)
         env.close()
 

@@ -66,9 +66,11 @@ def test_the_zoo_reads_what_gcg_bench_passes(algo, env_id, tmp_path, monkeypatch
     spec = ALGOS[algo]
     if spec.cls in ZOO_ALGOS:
         assert zoo_kwargs == hp.algo_kwargs(algo, env_id)
-    else:  # GCG: read alike, but the zoo cannot train it; gcg-bench adds the preset and the key
-        assert spec.collision_key_arg is not None
-        extra = {**spec.fixed, spec.collision_key_arg: ENVS[env_id].collision_key}
+    else:  # GCG and the reference lines: read alike, but the zoo cannot train them; gcg-bench
+        # adds GCG's preset and collision key
+        extra = dict(spec.fixed)
+        if spec.collision_key_arg is not None:
+            extra[spec.collision_key_arg] = ENVS[env_id].collision_key
         assert {**zoo_kwargs, **extra} == hp.algo_kwargs(algo, env_id)
 
     # What the zoo does to a section before the constructor: nothing that gcg-bench does not.
@@ -89,7 +91,7 @@ def test_every_section_has_a_policy_and_the_benchmark_budget():
     comparison in docs/benchmarks.md)."""
     for algo, env_id in PAIRS:
         section = hp.sections(algo)[env_id]
-        assert section["policy"] == "CnnPolicy"
+        assert section["policy"] in ALGOS[algo].load_class().policy_aliases
         assert section["n_timesteps"] == (15_000 if env_id == "highway-fast-v0" else 50_000)
         assert "n_timesteps" not in hp.load_hyperparams(algo, env_id)  # a run lasts --steps
         assert "n_timesteps" not in hp.algo_kwargs(algo, env_id)
