@@ -6,6 +6,7 @@ Examples::
         --envs GCGHallwayDiscrete-v0 --seeds 0-4 --steps 50000 --out results/
     gcg-bench report results/
     gcg-bench list
+    gcg-bench enjoy GCGHallway3D-v0 --frames 200      # a GIF of its pretrained GCG driving
 
 ``--seeds`` names seeds: ``100`` is seed 100, ``10-14`` seeds 10 to 14, ``1,5-7`` seeds 1, 5, 6
 and 7; ``--n-seeds 5`` is seeds 0-4 (default: seeds 0-2). ``run`` prints its plan in one line,
@@ -31,7 +32,15 @@ from typing import Any
 from gcg_bench.backends import BACKENDS
 from gcg_bench.build_check import check_build
 from gcg_bench.hyperparams import load_hyperparams, parse_overrides, sections
-from gcg_bench.registry import ALGOS, ENVS, check_supported
+from gcg_bench.registry import (
+    ALGOS,
+    BUILTIN_ALGOS,
+    ENVS,
+    algo_from_class,
+    check_supported,
+    load_entry_points,
+    register,
+)
 from gcg_bench.results import RunHeldError, check_each, holder_of, load_results
 from gcg_bench.runner import RunTask, task_status
 
@@ -103,7 +112,19 @@ def _parser() -> argparse.ArgumentParser:
     )
     commands = parser.add_subparsers(dest="command", required=True)
     run = commands.add_parser("run", help="train and evaluate every (algo, env, seed)")
-    run.add_argument("--algos", type=_names, default=_names("gcg,gcg-double-q,gcg-nstep"))
+    run.add_argument(
+        "--algos",
+        type=_names,
+        default=_names("gcg,gcg-double-q,gcg-nstep"),
+        help="algorithms: names of `gcg-bench list`, or module:Class of your own (with "
+        "--conf-file; docs/protocol.md)",
+    )
+    run.add_argument(
+        "--conf-file",
+        default=None,
+        metavar="PATH",
+        help="the hyperparameter YAML of the module:Class algorithms (rl-baselines3-zoo's format)",
+    )
     run.add_argument("--envs", type=_names, default=["GCGHallwayDiscrete-v0"])
     seeds = run.add_mutually_exclusive_group()
     seeds.add_argument(
@@ -143,6 +164,32 @@ def _parser() -> argparse.ArgumentParser:
     report.add_argument("out", type=Path)
     report.add_argument("--reference", default="gcg", help="algo compared with the others")
     commands.add_parser("list", help="show the algorithms, envs and their settings")
+    enjoy = commands.add_parser(
+        "enjoy", help="write a GIF of a pretrained or saved agent driving an env"
+    )
+    enjoy.add_argument("env", help="a gcg-bench env id, e.g. GCGHallway3D-v0")
+    enjoy.add_argument(
+        "--algo",
+        default=None,
+        help="the pretrained agent's algorithm (default: the env's GCG); with an SB3 zip as "
+        "--model, the algorithm that saved it",
+    )
+    enjoy.add_argument(
+        "--model",
+        type=Path,
+        default=None,
+        help="a gcg-bench export (.pt) or an SB3 zip instead of the packaged agent",
+    )
+    enjoy.add_argument("--frames", type=_positive, default=200, help="env steps to record")
+    enjoy.add_argument("--seed", type=int, default=0, help="seed of the env's reset")
+    enjoy.add_argument("--out", type=Path, default=None, help="GIF path (default <algo>_<env>.gif)")
+    export = commands.add_parser(
+        "export", help="write a finished run as a pretrained agent (.pt + .json, no pickle)"
+    )
+    export.add_argument("result", type=Path, help="a run's seed_<n>.json (its zip beside it)")
+    export.add_argument(
+        "--out", type=Path, default=None, help="folder (default: the package's pretrained/)"
+    )
     return parser
 
 
@@ -152,7 +199,22 @@ def _seed_list(args: argparse.Namespace) -> list[int]:
     return list(range(args.n_seeds)) if args.n_seeds is not None else list(_DEFAULT_SEEDS)
 
 
+def _resolve_algos(args: argparse.Namespace) -> None:
+    """Register the ``module:Class`` algorithms of ``--algos`` and name them as registered."""
+    from_class = [name for name in args.algos if ":" in name]
+    if args.conf_file is not None and not from_class:
+        raise ValueError(
+            f"--conf-file {args.conf_file} is for module:Class algorithms; the named ones read "
+            f"their own files (gcg-bench list)"
+        )
+    args.algos = [
+        register(algo_from_class(name, args.conf_file)).name if ":" in name else name
+        for name in args.algos
+    ]
+
+
 def _plan(args: argparse.Namespace) -> list[RunTask]:
+    _resolve_algos(args)
     check_supported(args.algos, args.envs)
     overrides = parse_overrides(args.overrides, args.algos)
     command = "gcg-bench " + shlex.join(sys.argv[1:]) if sys.argv[1:] else "gcg-bench run"
@@ -171,6 +233,7 @@ def _plan(args: argparse.Namespace) -> list[RunTask]:
             threads=args.threads,
             command=command,
             keep_checkpoint=args.keep_checkpoint,
+            algo_spec=None if algo in BUILTIN_ALGOS else ALGOS[algo],
         )
         for env_id in args.envs
         for algo in args.algos
@@ -265,6 +328,40 @@ def _report(args: argparse.Namespace) -> int:
     return 0
 
 
+def _enjoy(args: argparse.Namespace) -> int:
+    from gcg_bench import pretrained
+    from gcg_bench.animation import animate
+
+    if args.env not in ENVS:
+        raise ValueError(f"env {args.env!r} is not known: choose from {sorted(ENVS)}")
+    if args.model is not None and args.model.suffix == ".zip":
+        if args.algo is None:
+            raise ValueError(f"--model {args.model} is an SB3 zip: name its --algo")
+        check_supported([args.algo], [args.env])
+        if not args.model.is_file():
+            raise FileNotFoundError(f"--model {args.model}: no such file")
+        cls: Any = ALGOS[args.algo].load_class()
+        model = cls.load(args.model, device="cpu")
+    else:
+        model = pretrained.load(args.env, args.algo, path=args.model)
+    algo = args.algo or pretrained.default_algo(args.env)
+    out = args.out or Path(f"{algo}_{args.env}.gif")
+    driven = animate(
+        out, args.env, lambda obs: model.predict(obs, deterministic=True)[0], args.frames,
+        seed=args.seed, label=f"camera (what {algo} sees)",
+    )  # fmt: skip
+    print(f"{out}: {args.frames} frames, {algo} drives {driven:.0f} m on {args.env}")
+    return 0
+
+
+def _export(args: argparse.Namespace) -> int:
+    from gcg_bench import pretrained
+
+    path = pretrained.export(args.result, args.out or pretrained.PRETRAINED_DIR)
+    print(f"{path} ({path.stat().st_size / 1e6:.2f} MB) and {path.with_suffix('.json')}")
+    return 0
+
+
 def _list(_: argparse.Namespace) -> int:
     print("algorithms (hyperparameters: gcg_bench/hyperparams/<algo>.yml):")
     for name, spec in ALGOS.items():
@@ -289,8 +386,10 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``gcg-bench`` console script and ``python -m gcg_bench``."""
     parser = _parser()
     args = parser.parse_args(argv)
-    handler = {"run": _run, "report": _report, "list": _list}[args.command]
+    handlers = {"run": _run, "report": _report, "list": _list, "enjoy": _enjoy, "export": _export}
+    handler = handlers[args.command]
     try:
+        load_entry_points()  # the algorithms of other packages (docs/protocol.md)
         return handler(args)
     except (ValueError, FileNotFoundError, RunHeldError) as error:
         parser.exit(2, f"gcg-bench {args.command}: error: {error}\n")

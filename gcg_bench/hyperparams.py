@@ -63,6 +63,9 @@ _Loader.add_implicit_resolver("tag:yaml.org,2002:float", _FLOAT_WITHOUT_DOT, lis
 
 
 def _path(algo: str) -> Path:
+    spec = ALGOS.get(algo)
+    if spec is not None and spec.hyperparams is not None:
+        return Path(spec.hyperparams)
     return HYPERPARAMS_DIR / f"{algo}.yml"
 
 

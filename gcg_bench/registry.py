@@ -1,7 +1,11 @@
 """What gcg-bench can run: the algorithms, the envs, and which algorithm runs on which env.
 
 An algorithm is a class plus fixed settings (a GCG preset, DQN's ``n_steps``); its tunable
-hyperparameters live in ``gcg_bench/hyperparams/<algo>.yml``. An env is a Gymnasium id plus
+hyperparameters live in ``gcg_bench/hyperparams/<algo>.yml`` (or the file its spec names).
+Algorithms of other packages join without editing gcg-bench (docs/protocol.md): through the
+entry point group ``gcg_bench.algorithms`` (each entry an :class:`AlgoSpec`, or a callable
+returning one, named as the entry) or as ``module:Class`` on the command line
+(:func:`algo_from_class`); :func:`register` adds either. An env is a Gymnasium id plus
 the ``gym.make`` keyword arguments, the info key of its collision label and the info key of the
 speed at a collision. Every env's info reports ``distance`` (metres driven this episode): our
 hallways do so themselves, highway-env through :class:`DistanceInfo`.
@@ -10,14 +14,19 @@ hallways do so themselves, highway-env through :class:`DistanceInfo`.
 from __future__ import annotations
 
 import importlib
+import re
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from importlib import metadata
 from typing import Any, SupportsFloat
 
 import gymnasium as gym
 from gymnasium import spaces
 
-__all__ = ["ALGOS", "ENVS", "AlgoSpec", "DistanceInfo", "EnvSpec", "check_supported", "make_env"]
+__all__ = [
+    "ALGOS", "BUILTIN_ALGOS", "ENTRY_POINT_GROUP", "ENVS", "AlgoSpec", "DistanceInfo", "EnvSpec",
+    "algo_from_class", "check_supported", "load_entry_points", "make_env", "register",
+]  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -31,6 +40,8 @@ class AlgoSpec:
     :param collision_key_arg: name of the constructor argument that takes the env's collision
         info key (GCG learns from it), or None.
     :param description: one line for ``gcg-bench list``.
+    :param hyperparams: path of its YAML (rl-baselines3-zoo's format); None:
+        ``gcg_bench/hyperparams/<name>.yml``.
     """
 
     name: str
@@ -39,6 +50,7 @@ class AlgoSpec:
     actions: frozenset[str]
     collision_key_arg: str | None = None
     description: str = ""
+    hyperparams: str | None = None
 
     def load_class(self) -> type:
         module, _, name = self.cls.partition(":")
@@ -132,6 +144,83 @@ ALGOS: dict[str, AlgoSpec] = {
                  "SB3 SAC"),
     )
 }  # fmt: skip
+#: The algorithms that come with gcg-bench (a registered one may not take their names).
+BUILTIN_ALGOS = frozenset(ALGOS)
+#: The entry point group through which a package adds its algorithms.
+ENTRY_POINT_GROUP = "gcg_bench.algorithms"
+_NAME = re.compile(r"[A-Za-z0-9][A-Za-z0-9_.-]*")
+
+
+def register(spec: AlgoSpec) -> AlgoSpec:
+    """Add ``spec`` to :data:`ALGOS` (again is fine; another spec under a taken name is not).
+
+    :raises ValueError: a name that is taken or not a file name (letters, digits, ``_.-``), or
+        action kinds other than ``discrete``, ``continuous`` and ``speed``.
+    """
+    if not isinstance(spec, AlgoSpec):
+        raise TypeError(f"register() takes an AlgoSpec, got {type(spec).__name__}")
+    if not _NAME.fullmatch(spec.name):
+        raise ValueError(
+            f"algorithm name {spec.name!r} is not allowed: letters, digits, '_', '.' and '-' "
+            f"(it names the results' folder)"
+        )
+    known = ALGOS.get(spec.name)
+    if known is not None and known != spec:
+        raise ValueError(
+            f"algorithm name {spec.name!r} is taken ({known.cls}): choose another name for "
+            f"{spec.cls}"
+        )
+    if not spec.actions or not spec.actions <= _ALL:
+        raise ValueError(
+            f"{spec.name}: actions {sorted(spec.actions)} must be some of {sorted(_ALL)}"
+        )
+    ALGOS[spec.name] = spec
+    return spec
+
+
+def algo_from_class(target: str, hyperparams: str | None) -> AlgoSpec:
+    """The spec of ``module:Class`` named on the command line: named ``Class``, for every action
+    kind (a pair the class cannot take is refused when gcg-bench builds it, before any run).
+
+    :param hyperparams: its YAML (``--conf-file``), in rl-baselines3-zoo's format.
+    :raises ValueError: not ``module:Class``, a class that cannot be imported, or no YAML.
+    """
+    module, _, name = target.partition(":")
+    if not module or not name.isidentifier():
+        raise ValueError(f"{target!r} is not module:Class (e.g. my_package.algo:MyPPO)")
+    spec = AlgoSpec(name, target, {}, _ALL, description=f"{target} (from the command line)",
+                    hyperparams=hyperparams)  # fmt: skip
+    try:
+        spec.load_class()
+    except (ImportError, AttributeError) as error:
+        raise ValueError(f"{target}: cannot import it: {error}") from None
+    if hyperparams is None:
+        raise ValueError(
+            f"{target}: its hyperparameters need --conf-file PATH (a YAML in "
+            f"rl-baselines3-zoo's format: one section per env id with policy and n_timesteps)"
+        )
+    return spec
+
+
+def load_entry_points() -> list[AlgoSpec]:
+    """Register every algorithm of the entry point group ``gcg_bench.algorithms``.
+
+    :raises ValueError: an entry that does not load, is not an AlgoSpec (or a callable returning
+        one), or whose spec has another name than the entry; the message names the entry.
+    """
+    added = []
+    for entry in metadata.entry_points(group=ENTRY_POINT_GROUP):
+        where = f"entry point {entry.name} = {entry.value} (group {ENTRY_POINT_GROUP})"
+        try:
+            found = entry.load()
+            spec = found if isinstance(found, AlgoSpec) else found()
+        except Exception as error:  # a broken plugin: say which, whatever it raised
+            raise ValueError(f"{where}: {type(error).__name__}: {error}") from error
+        if not isinstance(spec, AlgoSpec) or spec.name != entry.name:
+            raise ValueError(f"{where}: expected an AlgoSpec named {entry.name!r}, got {spec!r}")
+        added.append(register(spec))
+    return added
+
 
 ENVS: dict[str, EnvSpec] = {
     spec.env_id: spec

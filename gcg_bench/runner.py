@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from gcg_bench.hyperparams import constructor_kwargs
-from gcg_bench.registry import ALGOS, ENVS, make_env
+from gcg_bench.registry import ALGOS, ENVS, AlgoSpec, make_env, register
 from gcg_bench.results import (
     SCHEMA,
     CorruptResultError,
@@ -66,6 +66,8 @@ class RunTask:
     :param keep_checkpoint: keep the last checkpoint (model and replay buffer) next to the
         result, so that the same run with a larger ``steps`` continues it (not part of the
         run's identity).
+    :param algo_spec: the spec of an algorithm that does not come with gcg-bench (an entry point
+        or ``module:Class``), registered by the worker that runs the task.
     """
 
     algo: str
@@ -82,6 +84,7 @@ class RunTask:
     command: str = ""
     eval_seed: int | None = field(default=None)
     keep_checkpoint: bool = False
+    algo_spec: AlgoSpec | None = None
 
     @property
     def name(self) -> str:
@@ -323,6 +326,8 @@ def run_task(task: RunTask, progress: Any = None) -> dict[str, Any]:
 
     :param progress: an object with ``put((name, steps, total))`` (a queue), or None.
     """
+    if task.algo_spec is not None:
+        register(task.algo_spec)
     try:
         with hold_run(task.lock):
             return _run_held(task, progress)

@@ -1,0 +1,2 @@
+"""An example package that adds its own algorithm to gcg-bench (docs/protocol.md, "Join the
+benchmark")."""
