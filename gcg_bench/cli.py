@@ -161,7 +161,13 @@ def _parser() -> argparse.ArgumentParser:
         help="override a hyperparameter (YAML value), e.g. gcg.num_samples=128",
     )
     report = commands.add_parser("report", help="write report.md and plots from results")
-    report.add_argument("out", type=Path)
+    report.add_argument("out", type=Path, help="the results folder; report.md goes here")
+    report.add_argument(
+        "more",
+        type=Path,
+        nargs="*",
+        help="more results folders reported with OUT (e.g. earlier runs of the same cells)",
+    )
     report.add_argument("--reference", default="gcg", help="algo compared with the others")
     commands.add_parser("list", help="show the algorithms, envs and their settings")
     enjoy = commands.add_parser(
@@ -323,7 +329,15 @@ def _run(args: argparse.Namespace) -> int:
 def _report(args: argparse.Namespace) -> int:
     from gcg_bench.report import write_report
 
-    path = write_report(args.out, load_results(args.out), reference_algo=args.reference)
+    results = [r for folder in (args.out, *args.more) for r in load_results(folder)]
+    runs = [(r["env"], r["algo"], r["seed"]) for r in results]
+    twice = sorted({run for run in runs if runs.count(run) > 1})
+    if twice:
+        raise ValueError(
+            f"{len(twice)} runs are in more than one folder (env, algo, seed): {twice[:5]}; "
+            f"report each run once"
+        )
+    path = write_report(args.out, results, reference_algo=args.reference)
     print(path)
     return 0
 

@@ -179,6 +179,8 @@ def load(env_id: str, algo: str | None = None, env: Any = None, path: Path | Non
         algo = default_algo(env_id) if algo is None else algo
         path = _path(algo, env_id, ".pt")
         _check_exists(path, algo, env_id)
+    if not Path(path).is_file():
+        raise FileNotFoundError(f"no pretrained agent at {path}")
     data = th.load(path, weights_only=True, map_location="cpu")
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         raise ValueError(f"{path}: not a gcg-nav pretrained agent ({FORMAT!r})")

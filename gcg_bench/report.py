@@ -19,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from gcg_bench.record_tables import record_tables
 from gcg_bench.results import atomic_write
 from gcg_bench.stats import (
     bootstrap_ci,
@@ -125,6 +126,7 @@ def write_report(root: Path, results: list[dict[str, Any]], reference_algo: str 
     _save_figure(root / TRAINING_SPEED_PNG, _plot_training_speed(groups, envs, algos, colors))
     lines = [
         *_header(results, envs, algos, reference_algo),
+        *record_tables(groups),
         "## Learning curves",
         "",
         f"![Learning curves: IQM across seeds with 95% bootstrap band]({CURVES_PNG})",

@@ -70,7 +70,7 @@ def test_demo_runs_and_writes_the_plot_and_the_animation(tmp_path):
 
 
 def test_demo_without_the_pretrained_model_says_where_it_belongs(tmp_path):
-    missing = tmp_path / "missing.zip"
+    missing = tmp_path / "missing.pt"
     result = subprocess.run(
         [sys.executable, str(ROOT / "examples" / "demo.py"), "--pretrained", str(missing)],
         capture_output=True,
@@ -80,8 +80,8 @@ def test_demo_without_the_pretrained_model_says_where_it_belongs(tmp_path):
         env={**os.environ, "SDL_VIDEODRIVER": "dummy"},
     )
     assert result.returncode != 0
-    assert f"no pretrained model at {missing}" in result.stderr
-    assert "docs/results/pretrained/gcg_GCGHallway-v0.zip" in result.stderr
+    assert f"no pretrained agent at {missing}" in result.stderr
+    assert "gcg_bench/pretrained/" in result.stderr and "gcg-bench export" in result.stderr
     assert "Training" not in result.stdout  # it stops before spending minutes on training
     assert not (tmp_path / "demo_output").exists()
 
