@@ -59,7 +59,7 @@ def record_tables(groups: dict[tuple[str, str], Any]) -> list[str]:
         baselines = [a for a in order if _is_baseline(a)]
         best = baselines[0] if baselines else None
         lines += [
-            f"### {env}",
+            f"### GCG-Nav 50k: {env}",
             "",
             "| algo | IQM [m] [95% CI] | seeds | steps | wall-clock / run [min] (CPU) "
             "| training collisions / 1000 steps |",

@@ -298,3 +298,31 @@ def test_speeds_after_warmup_against_hand_computed_means(tmp_path):
     assert uncertain[4] == "2.00, 3.00"  # driving speed of the last interval, per seed
     assert uncertain[-1] == "—"
     assert speed[-1] == "1.00 [1.00, 1.00]"  # every gcg-uncertain seed collides slower
+
+
+def test_the_tables_of_record_bold_the_best_baseline_and_give_a_verdict():
+    from gcg_bench.record_tables import record_tables
+    from gcg_bench.report import group_results
+
+    finals = {
+        ("EnvA-v0", "gcg"): [10.0, 20.0, 30.0],
+        ("EnvA-v0", "gcg-nstep"): [90.0, 95.0, 99.0],  # a GCG preset: never the best baseline
+        ("EnvA-v0", "scripted"): [80.0, 80.0, 80.0],  # a reference line: neither
+        ("EnvA-v0", "dqn"): [1.0, 2.0, 3.0],
+        ("EnvA-v0", "ppo"): [4.0, 5.0, 6.0],  # the best baseline: GCG ahead (CIs apart)
+        ("EnvB-v0", "gcg"): [40.0, 50.0, 60.0],
+        ("EnvB-v0", "ppo"): [5.0, 50.0, 71.0],  # overlapping CIs: undecided
+        ("EnvC-v0", "gcg"): [1.0, 2.0, 3.0],
+        ("EnvC-v0", "sac"): [40.0, 50.0, 60.0],  # GCG behind
+    }
+    runs = [make_run(e, a, s, f) for (e, a), fs in finals.items() for s, f in enumerate(fs)]
+    text = "\n".join(record_tables(group_results(runs)))
+    section_a = text.split("### GCG-Nav 50k: EnvA-v0")[1].split("###")[0]
+    assert "| **ppo** | **5.0 [4.0, 6.0]** | 0-2 | 3000 | 10.0 (test box) |" in section_a
+    assert "**gcg-nstep**" not in section_a
+    assert "**scripted**" not in section_a and "**dqn**" not in section_a
+    assert "Verdict: **GCG ahead**: gcg 20.0 [10.0, 30.0] m against the best baseline, ppo" in text
+    assert "P(gcg > ppo) = 1.00 [1.00, 1.00]" in section_a
+    section_b = text.split("### GCG-Nav 50k: EnvB-v0")[1].split("###")[0]
+    assert "**undecided** (the CIs overlap)" in section_b
+    assert "**GCG behind**" in text.split("### GCG-Nav 50k: EnvC-v0")[1]
