@@ -168,7 +168,8 @@ def test_policy_kwargs_are_the_users_and_0_1_0_files_still_load(tmp_path):
         GCG.load(tmp_path / "m", env=env, policy_kwargs={"net_arch": [64]})  # SB3's own check
     with pytest.raises(ValueError, match=r"policy_kwargs\['horizon'\] = 5 is not allowed.*"):
         tiny(env, policy_kwargs={"horizon": 5})
-    pretrained = GCG.load(ROOT / "docs/results/pretrained/gcg_GCGHallway-v0.zip", env=env)
+    # the pretrained model of 0.1.0 (seed 0 of the learning run of record), saved by 0.1.0
+    pretrained = GCG.load(ROOT / "tests/agent/data/gcg_0.1.0_GCGHallway-v0.zip", env=env)
     assert pretrained.policy_kwargs == {}
     assert (pretrained.horizon, pretrained.policy.num_samples) == (16, 256)
     assert pretrained.policy.planner_kwargs == {"hold": 2}
