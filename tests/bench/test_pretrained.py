@@ -19,8 +19,6 @@ from gcg_bench import pretrained
 ROOT = Path(__file__).resolve().parents[2]
 #: The size budget of all pretrained agents together (issue 51).
 MAX_TOTAL_BYTES = 8_000_000
-#: Evaluating these takes minutes (the forest's ensemble plans with 5 x 10 passes).
-_SLOW_ENVS = {"GCGForest3D-v0"}
 
 
 def _env() -> dict[str, str]:
@@ -41,8 +39,6 @@ def test_there_is_an_agent_per_env_within_the_size_budget():
 @pytest.mark.slow(seconds=120)
 @pytest.mark.parametrize(("algo", "env_id"), pretrained.available())
 def test_each_agent_repeats_its_stored_evaluation(algo, env_id):
-    if env_id in _SLOW_ENVS and not os.environ.get("GCG_NAV_SLOW_PRETRAINED"):
-        pytest.skip(f"{env_id}: minutes to evaluate; set GCG_NAV_SLOW_PRETRAINED=1")
     th.set_num_threads(1)
     record = pretrained.record(env_id, algo)
     model = pretrained.load(env_id, algo)
