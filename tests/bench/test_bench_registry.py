@@ -154,3 +154,12 @@ def test_algo_kwargs_build_the_algorithm_as_the_readme_does():
     assert (model.num_samples, model.learning_starts, model.average_tau) == (256, 20000, 0.001)
     assert model.planner_kwargs == {"hold": 2} and model.gradient_steps == 1
     env.close()
+
+
+@pytest.mark.parametrize("algo", ["gcg", "ppo", "sac"])
+def test_the_settings_of_gcghallway_transfer_untuned_to_the_other_envs(algo):
+    """GCG-Nav 50k: GCG, PPO and SAC run with their GCGHallway-v0 choice on the other hallways
+    and the forest (docs/protocol.md)."""
+    chosen = hp.load_hyperparams(algo, "GCGHallway-v0")
+    for env_id in ("GCGHallwayEmpty-v0", "GCGHallway3D-v0", "GCGForest3D-v0"):
+        assert hp.load_hyperparams(algo, env_id) == chosen, env_id
