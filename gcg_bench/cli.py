@@ -356,9 +356,15 @@ def _enjoy(args: argparse.Namespace) -> int:
             raise FileNotFoundError(f"--model {args.model}: no such file")
         cls: Any = ALGOS[args.algo].load_class()
         model = cls.load(args.model, device="cpu")
+        algo = args.algo
+    elif args.model is not None:
+        data = pretrained.read(args.model)
+        if data["env"] != args.env:
+            raise ValueError(f"--model {args.model} drives {data['env']}, not {args.env}")
+        model, algo = pretrained.load(args.env, path=args.model), str(data["algo"])
     else:
-        model = pretrained.load(args.env, args.algo, path=args.model)
-    algo = args.algo or pretrained.default_algo(args.env)
+        algo = args.algo or pretrained.default_algo(args.env)
+        model = pretrained.load(args.env, algo)
     out = args.out or Path(f"{algo}_{args.env}.gif")
     driven = animate(
         out, args.env, lambda obs: model.predict(obs, deterministic=True)[0], args.frames,

@@ -33,7 +33,7 @@ from gcg_bench.hyperparams import constructor_kwargs
 from gcg_bench.registry import ALGOS, ENVS, make_env
 
 __all__ = [
-    "PRETRAINED_DIR", "available", "default_algo", "evaluate", "export", "load", "record",
+    "PRETRAINED_DIR", "available", "default_algo", "evaluate", "export", "load", "read", "record",
 ]  # fmt: skip
 
 #: The package folder of the pretrained agents.
@@ -164,6 +164,21 @@ def _check_exists(path: Path, algo: str, env_id: str) -> None:
         raise ValueError(f"no pretrained {algo} for {env_id!r}; available: {have}")
 
 
+def read(path: Path) -> dict[str, Any]:
+    """The checked contents of a pretrained agent's ``.pt`` file (``algo``, ``env``, ``class``,
+    ``kwargs``, ``weights``), read with ``torch.load(weights_only=True)``.
+
+    :raises FileNotFoundError: no file at ``path``.
+    :raises ValueError: not a file written by :func:`export`.
+    """
+    if not Path(path).is_file():
+        raise FileNotFoundError(f"no pretrained agent at {path}")
+    data = th.load(path, weights_only=True, map_location="cpu")
+    if not isinstance(data, dict) or data.get("format") != FORMAT:
+        raise ValueError(f"{path}: not a gcg-nav pretrained agent ({FORMAT!r})")
+    return data
+
+
 def load(env_id: str, algo: str | None = None, env: Any = None, path: Path | None = None,
          device: str = "cpu") -> Any:  # fmt: skip
     """The pretrained agent of ``env_id``, ready to ``predict`` (or to ``learn`` on).
@@ -179,11 +194,7 @@ def load(env_id: str, algo: str | None = None, env: Any = None, path: Path | Non
         algo = default_algo(env_id) if algo is None else algo
         path = _path(algo, env_id, ".pt")
         _check_exists(path, algo, env_id)
-    if not Path(path).is_file():
-        raise FileNotFoundError(f"no pretrained agent at {path}")
-    data = th.load(path, weights_only=True, map_location="cpu")
-    if not isinstance(data, dict) or data.get("format") != FORMAT:
-        raise ValueError(f"{path}: not a gcg-nav pretrained agent ({FORMAT!r})")
+    data = read(path)
     module, _, name = str(data["class"]).partition(":")
     cls = getattr(importlib.import_module(module), name)
     env = make_env(data["env"]) if env is None else env

@@ -118,10 +118,11 @@ def test_a_finished_run_exports_loads_and_enjoys(tmp_path):
     gif = tmp_path / "dqn.gif"
     enjoy = subprocess.run(
         [sys.executable, "-m", "gcg_bench", "enjoy", "GCGHallwayDiscrete-v0", "--model",
-         str(path), "--algo", "dqn", "--frames", "5", "--out", str(gif)],
+         str(path), "--frames", "5", "--out", str(gif)],
         capture_output=True, text=True, timeout=300, env=_env(), cwd=ROOT, check=False,
     )  # fmt: skip
     assert enjoy.returncode == 0, enjoy.stderr
+    assert "dqn drives" in enjoy.stdout  # the algorithm is read from the file
     from PIL import Image
 
     with Image.open(gif) as image:
