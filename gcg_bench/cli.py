@@ -329,7 +329,9 @@ def _run(args: argparse.Namespace) -> int:
 def _report(args: argparse.Namespace) -> int:
     from gcg_bench.report import write_report
 
-    results = [r for folder in (args.out, *args.more) for r in load_results(folder)]
+    results = [r for folder in args.more for r in load_results(folder)]
+    if not args.more or any(Path(args.out).glob("*/*/seed_*.json")):
+        results += load_results(args.out)  # OUT may hold no runs when MORE folders do
     runs = [(r["env"], r["algo"], r["seed"]) for r in results]
     twice = sorted({run for run in runs if runs.count(run) > 1})
     if twice:

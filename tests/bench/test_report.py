@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import json
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -326,3 +328,24 @@ def test_the_tables_of_record_bold_the_best_baseline_and_give_a_verdict():
     section_b = text.split("### GCG-Nav 50k: EnvB-v0")[1].split("###")[0]
     assert "**undecided** (the CIs overlap)" in section_b
     assert "**GCG behind**" in text.split("### GCG-Nav 50k: EnvC-v0")[1]
+
+
+def test_report_reads_several_folders_and_refuses_a_run_found_twice(tmp_path, capsys):
+    from gcg_bench.cli import main
+
+    def write(folder: Path, env: str, algo: str, seed: int, final: float) -> None:
+        path = folder / env / algo / f"seed_{seed}.json"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(make_run(env, algo, seed, final)))
+
+    new, old = tmp_path / "new", tmp_path / "old"
+    for seed, final in enumerate([10.0, 20.0, 30.0]):
+        write(old, "EnvA-v0", "gcg", seed, final)
+        write(new, "EnvA-v0", "dqn", seed, final / 10)
+    assert main(["report", str(tmp_path / "out"), str(new), str(old)]) == 0
+    text = (tmp_path / "out" / "report.md").read_text()
+    assert "### GCG-Nav 50k: EnvA-v0" in text and "**GCG ahead**" in text
+    write(new, "EnvA-v0", "gcg", 0, 10.0)  # the same run in both folders
+    with pytest.raises(SystemExit):
+        main(["report", str(new), str(old)])
+    assert "1 runs are in more than one folder" in capsys.readouterr().err
