@@ -11,13 +11,15 @@ of the run it comes from (its curve, seeds, command and machine)::
     model = pretrained.load("GCGHallway3D-v0")  # the GCG of seed 10 of GCG-Nav 50k
     action, _ = model.predict(obs, deterministic=True)
 
-The weights are stored in float16, without the copies that only training reads (target nets;
-GCG's online model where deterministic plans use its running average, which is stored in its
-place): :func:`load` builds the algorithm from the settings and fills those copies from the
-stored ones. :func:`export` evaluates the stored agent on its run's evaluation episodes and keeps
-the distances in the record (``record(...)["pretrained"]``); a test checks that the packaged
-agent repeats them exactly. (They can differ from the run's last curve point: an off-policy run
-takes one more gradient step after its last evaluation, before its model is saved.)
+The weights are stored in float16 where the agent drives its run's evaluation episodes exactly
+as with float32 (else in float32), each tensor once, without the copies that only training
+reads (target nets; GCG's online model where deterministic plans use its running average,
+which is stored in its place): :func:`load` builds the algorithm from the settings and fills
+those copies from the stored ones. :func:`export` evaluates the stored agent on its run's
+evaluation episodes and keeps the distances in the record (``record(...)["pretrained"]``); a
+test checks that the packaged agent repeats them exactly. (They can differ from the run's last
+curve point: an off-policy run takes one more gradient step after its last evaluation, before
+its model is saved.)
 """
 
 from __future__ import annotations
@@ -67,27 +69,39 @@ def available() -> list[tuple[str, str]]:
     return pairs
 
 
-def _stored_weights(state: dict[str, th.Tensor]) -> dict[str, th.Tensor]:
-    """``state`` without the training-only copies, floats as float16."""
+def _stored_weights(
+    state: dict[str, th.Tensor], dtype: th.dtype
+) -> tuple[dict[str, th.Tensor], dict[str, str]]:
+    """``state`` without the training-only copies, floats as ``dtype``, each tensor once: returns
+    the weights and the aliases (a key whose tensor is another key's, as SB3's PPO lists its
+    shared CNN under three names) -> that key."""
     has_average = any(key.startswith(_AVERAGE) for key in state)
-    kept = {}
+    kept: dict[str, th.Tensor] = {}
+    aliases: dict[str, str] = {}
+    first: dict[tuple[int, tuple[int, ...], tuple[int, ...]], str] = {}
     for key, value in state.items():
         if any(key.startswith(prefix) for prefix in _COPIES):
             continue
         if has_average and key.startswith(_ONLINE):
             continue
-        kept[key] = value.half() if value.is_floating_point() else value
-    return kept
+        same = (value.data_ptr(), tuple(value.shape), tuple(value.stride()))
+        if value.numel() and same in first:
+            aliases[key] = first[same]
+            continue
+        first[same] = key
+        kept[key] = value.to(dtype) if value.is_floating_point() else value
+    return kept, aliases
 
 
-def _full_weights(stored: dict[str, th.Tensor], wanted: dict[str, th.Tensor]) -> dict[str, Any]:
-    """The state dict ``wanted`` (a fresh model's) filled from ``stored``, in its dtypes: a
-    training-only copy from what it copies (a target net from the online net, GCG's online
-    model from its average, and so a GCG target from the average too)."""
+def _full_weights(stored: dict[str, th.Tensor], aliases: dict[str, str],
+                  wanted: dict[str, th.Tensor]) -> dict[str, Any]:  # fmt: skip
+    """The state dict ``wanted`` (a fresh model's) filled from ``stored``, in its dtypes: an
+    alias from its key, a training-only copy from what it copies (a target net from the online
+    net, GCG's online model from its average, and so a GCG target from the average too)."""
     copies = (*_COPIES.items(), (_ONLINE, _AVERAGE))
     full = {}
     for key, like in wanted.items():
-        source = key
+        source = aliases.get(key, key)
         while source not in stored:
             prefix = next((p for p, _ in copies if source.startswith(p)), None)
             if prefix is None:
@@ -109,22 +123,32 @@ def export(result_json: Path, folder: Path = PRETRAINED_DIR) -> Path:
     if not zip_path.is_file():
         raise FileNotFoundError(f"{zip_path}: the model of {result_json} is missing")
     cls: Any = ALGOS[algo].load_class()
-    model = cls.load(zip_path, device="cpu")
-    data = {
-        "format": FORMAT,
-        "algo": algo,
-        "env": env_id,
-        "class": ALGOS[algo].cls,
-        "kwargs": constructor_kwargs(algo, env_id, result["hyperparams"]),
-        "weights": _stored_weights(model.policy.state_dict()),
-    }
+    state = cls.load(zip_path, device="cpu").policy.state_dict()
     folder.mkdir(parents=True, exist_ok=True)
     path = _path(algo, env_id, ".pt", folder)
-    th.save(data, path)
-    distances = evaluate(load(env_id, path=path), env_id, result["settings"])
+    found: dict[str, list[float]] = {}
+    for dtype in (th.float32, th.float16):  # float16 where it drives exactly as float32
+        weights, aliases = _stored_weights(state, dtype)
+        data = {
+            "format": FORMAT,
+            "algo": algo,
+            "env": env_id,
+            "class": ALGOS[algo].cls,
+            "kwargs": constructor_kwargs(algo, env_id, result["hyperparams"]),
+            "weights": weights,
+            "aliases": aliases,
+        }
+        th.save(data, path.with_suffix(f".{dtype}.tmp"))
+        agent = load(env_id, path=path.with_suffix(f".{dtype}.tmp"))
+        found[str(dtype)] = evaluate(agent, env_id, result["settings"])
+    keep = th.float16 if found[str(th.float16)] == found[str(th.float32)] else th.float32
+    path.with_suffix(f".{keep}.tmp").replace(path)
+    for leftover in path.parent.glob(f"{path.stem}.torch.*.tmp"):
+        leftover.unlink()
+    distances = found[str(keep)]
     result["pretrained"] = {
         "file": path.name,
-        "weights_dtype": "float16",
+        "weights_dtype": str(keep).removeprefix("torch."),
         "mean_distance": sum(distances) / len(distances),
         "distances": distances,
     }
@@ -199,6 +223,6 @@ def load(env_id: str, algo: str | None = None, env: Any = None, path: Path | Non
     cls = getattr(importlib.import_module(module), name)
     env = make_env(data["env"]) if env is None else env
     model = cls(env=env, device=device, **data["kwargs"])
-    weights = _full_weights(data["weights"], model.policy.state_dict())
+    weights = _full_weights(data["weights"], data.get("aliases", {}), model.policy.state_dict())
     model.policy.load_state_dict(weights)
     return model

@@ -33,7 +33,7 @@ def test_there_is_an_agent_per_env_within_the_size_budget():
     for algo, env_id in pairs:
         record = pretrained.record(env_id, algo)
         assert (record["algo"], record["env"], record["status"]) == (algo, env_id, "complete")
-        assert record["pretrained"]["weights_dtype"] == "float16"
+        assert record["pretrained"]["weights_dtype"] in ("float16", "float32")
 
 
 @pytest.mark.slow(seconds=120)
@@ -60,8 +60,8 @@ def test_a_file_that_would_unpickle_code_is_refused(tmp_path):
 def test_unknown_ids_and_agents_are_refused_in_one_line():
     with pytest.raises(ValueError, match="env 'Nope-v0' is not known"):
         pretrained.load("Nope-v0")
-    with pytest.raises(ValueError, match="no pretrained ppo for 'GCGHallwayEmpty-v0'"):
-        pretrained.load("GCGHallwayEmpty-v0", "ppo")
+    with pytest.raises(ValueError, match="no pretrained random for 'GCGHallwayEmpty-v0'"):
+        pretrained.load("GCGHallwayEmpty-v0", "random")
 
 
 @pytest.mark.slow(seconds=90)
