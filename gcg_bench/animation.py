@@ -14,26 +14,20 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from gcg_bench.registry import ENVS
+from gcg_bench.registry import ENVS, make_env
 
 __all__ = ["animate", "make_render_env"]
 
 
 def make_render_env(env_id: str) -> gym.Env:
     """The benchmark env ``env_id`` with ``render_mode="rgb_array"``; our envs in lifelong mode."""
-    import importlib
-
     from gcg_envs.config import merge_config
 
     spec = ENVS[env_id]
-    importlib.import_module(spec.module)
-    kwargs: dict[str, Any] = dict(spec.make_kwargs)
-    if spec.module == "gcg_envs":
-        kwargs["config"] = merge_config(kwargs.get("config", {}), {"mode": "lifelong"})
-    env = gym.make(spec.gym_id or env_id, render_mode="rgb_array", **kwargs)
-    for wrapper in spec.wrappers:
-        env = wrapper(env)
-    return env
+    if spec.module != "gcg_envs":
+        return make_env(env_id, render_mode="rgb_array")
+    config = merge_config(spec.make_kwargs.get("config", {}), {"mode": "lifelong"})
+    return make_env(env_id, render_mode="rgb_array", config=config)
 
 
 def animate(path: Path, env_id: str, policy: Callable[[np.ndarray], Any], frames: int,

@@ -32,7 +32,7 @@ from typing import Any
 import torch as th
 
 from gcg_bench.hyperparams import constructor_kwargs
-from gcg_bench.registry import ALGOS, ENVS, make_env
+from gcg_bench.registry import ALGOS, ENVS, gcg_of_record, make_env
 
 __all__ = [
     "PRETRAINED_DIR", "available", "default_algo", "evaluate", "export", "load", "read", "record",
@@ -47,13 +47,11 @@ FORMAT = "gcg-nav pretrained agent, version 1"
 #: which is what deterministic plans use.
 _COPIES = {"model_target.": "model.", "q_net_target.": "q_net.", "critic_target.": "critic."}
 _AVERAGE, _ONLINE = "model_average.", "model."
-#: The GCG each env's agent is: gcg-uncertain on the forest (the uncertainty paper's agent).
-_DEFAULT_ALGO = {"GCGForest3D-v0": "gcg-uncertain"}
 
 
 def default_algo(env_id: str) -> str:
     """The algorithm :func:`load` picks for ``env_id`` when none is named."""
-    return _DEFAULT_ALGO.get(env_id, "gcg")
+    return gcg_of_record(env_id)
 
 
 def _path(algo: str, env_id: str, suffix: str, folder: Path | None = None) -> Path:

@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from gcg_bench.registry import ALGOS
+from gcg_bench.registry import ALGOS, gcg_of_record
 from gcg_bench.stats import (
     bootstrap_ci,
     iqm,
@@ -23,8 +23,6 @@ from gcg_bench.stats import (
 
 __all__ = ["record_tables"]
 
-#: The env's GCG of record, where it is not ``gcg``.
-_GCG_OF = {"GCGForest3D-v0": "gcg-uncertain"}
 _REFERENCE_LINES = ("random", "scripted")
 
 
@@ -82,7 +80,7 @@ def record_tables(groups: dict[tuple[str, str], Any]) -> list[str]:
 
 
 def _verdict(env: str, present: dict[str, Any], stats: dict[str, Any], best: str | None) -> str:
-    gcg = _GCG_OF.get(env, "gcg")
+    gcg = gcg_of_record(env)
     if gcg not in present or best is None:
         return f"Verdict: no {gcg} or no baseline on {env} yet."
     (g_score, (g_low, g_high)), (b_score, (b_low, b_high)) = stats[gcg], stats[best]

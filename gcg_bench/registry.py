@@ -25,7 +25,8 @@ from gymnasium import spaces
 
 __all__ = [
     "ALGOS", "BUILTIN_ALGOS", "ENTRY_POINT_GROUP", "ENVS", "AlgoSpec", "DistanceInfo", "EnvSpec",
-    "algo_from_class", "check_supported", "load_entry_points", "make_env", "register",
+    "algo_from_class", "check_supported", "gcg_of_record", "load_entry_points", "make_env",
+    "register",
 ]  # fmt: skip
 
 
@@ -280,14 +281,21 @@ def check_supported(algos: list[str], envs: list[str]) -> None:
         raise ValueError("; ".join(lines))
 
 
-def make_env(env_id: str, max_episode_steps: int | None = None) -> gym.Env:
+def gcg_of_record(env_id: str) -> str:
+    """The GCG that represents an env in the tables of record and its pretrained agent:
+    gcg-uncertain on the forest (the uncertainty paper's agent), gcg elsewhere."""
+    return "gcg-uncertain" if env_id == "GCGForest3D-v0" else "gcg"
+
+
+def make_env(env_id: str, max_episode_steps: int | None = None, **extra: Any) -> gym.Env:
     """``gym.make`` of a benchmark env with its settings and wrappers.
 
     :param max_episode_steps: overrides the id's step cap (evaluation uses 1000).
+    :param extra: more ``gym.make`` arguments, over the env's own (e.g. ``render_mode``).
     """
     spec = ENVS[env_id]
     importlib.import_module(spec.module)
-    kwargs: dict[str, Any] = dict(spec.make_kwargs)
+    kwargs: dict[str, Any] = {**spec.make_kwargs, **extra}
     if max_episode_steps is not None:
         kwargs["max_episode_steps"] = max_episode_steps
     env = gym.make(spec.gym_id or env_id, **kwargs)
