@@ -42,11 +42,22 @@ __all__ = [
 PRETRAINED_DIR = Path(__file__).parent / "pretrained"
 #: Written into each file; :func:`load` refuses another.
 FORMAT = "gcg-nav pretrained agent, version 1"
-#: State-dict prefixes that only training reads, each with the prefix it is a copy of. For GCG
-#: with a running average (``model_average``) the online ``model`` is rebuilt from the average,
-#: which is what deterministic plans use.
-_COPIES = {"model_target.": "model.", "q_net_target.": "q_net.", "critic_target.": "critic."}
+#: SB3's name of a target net: the module ``<name>_target`` is a training-only copy of ``<name>``
+#: (``q_net_target``, ``critic_target``, sb3-contrib's ``quantile_net_target``, GCG's
+#: ``model_target``). For GCG with a running average (``model_average``) the online ``model`` is
+#: rebuilt from the average, which is what deterministic plans use.
+_TARGET = "_target"
 _AVERAGE, _ONLINE = "model_average.", "model."
+
+
+def _copy_source(key: str) -> str | None:
+    """The state-dict key that the training-only copy ``key`` is filled from, or None."""
+    module, dot, rest = key.partition(".")
+    if module.endswith(_TARGET):
+        return module.removesuffix(_TARGET) + dot + rest
+    if key.startswith(_ONLINE):
+        return _AVERAGE + key.removeprefix(_ONLINE)
+    return None
 
 
 def default_algo(env_id: str) -> str:
@@ -78,9 +89,8 @@ def _stored_weights(
     aliases: dict[str, str] = {}
     first: dict[tuple[int, tuple[int, ...], tuple[int, ...]], str] = {}
     for key, value in state.items():
-        if any(key.startswith(prefix) for prefix in _COPIES):
-            continue
-        if has_average and key.startswith(_ONLINE):
+        source = _copy_source(key)
+        if source is not None and (has_average or not key.startswith(_ONLINE)):
             continue
         same = (value.data_ptr(), tuple(value.shape), tuple(value.stride()))
         if value.numel() and same in first:
@@ -96,15 +106,14 @@ def _full_weights(stored: dict[str, th.Tensor], aliases: dict[str, str],
     """The state dict ``wanted`` (a fresh model's) filled from ``stored``, in its dtypes: an
     alias from its key, a training-only copy from what it copies (a target net from the online
     net, GCG's online model from its average, and so a GCG target from the average too)."""
-    copies = (*_COPIES.items(), (_ONLINE, _AVERAGE))
     full = {}
     for key, like in wanted.items():
         source = aliases.get(key, key)
         while source not in stored:
-            prefix = next((p for p, _ in copies if source.startswith(p)), None)
-            if prefix is None:
+            copied = _copy_source(source)
+            if copied is None:
                 raise ValueError(f"the pretrained weights have no {key!r} (nor {source!r})")
-            source = dict(copies)[prefix] + source[len(prefix) :]
+            source = copied
         full[key] = stored[source].to(like.dtype)
     return full
 

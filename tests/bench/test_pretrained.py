@@ -127,3 +127,21 @@ def test_a_finished_run_exports_loads_and_enjoys(tmp_path):
 
     with Image.open(gif) as image:
         assert image.format == "GIF" and image.n_frames == 5
+
+
+@pytest.mark.parametrize("algo", ["qrdqn", "sac"])
+def test_target_nets_are_not_stored_and_are_rebuilt(algo):
+    """SB3's ``<name>_target`` modules (sb3-contrib's ``quantile_net_target``, SAC's
+    ``critic_target``) are left out of the file and refilled from the net they copy."""
+    from gcg_bench.registry import ALGOS, make_env
+
+    env_id = "GCGHallwayDiscrete-v0" if algo == "qrdqn" else "GCGHallway-v0"
+    model = ALGOS[algo].load_class()("CnnPolicy", make_env(env_id), buffer_size=10)
+    state = model.policy.state_dict()
+    stored, aliases = pretrained._stored_weights(state, th.float32)
+    assert any("_target." in key for key in state)
+    assert not any("_target." in key for key in stored)
+    full = pretrained._full_weights(stored, aliases, state)
+    for key in state:
+        source = key.replace("_target.", ".", 1)
+        assert th.equal(full[key], state[source]), key
