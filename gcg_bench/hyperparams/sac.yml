@@ -4,8 +4,9 @@
 # (zoo: 300k of 1M), one env. The zoo's batch 256 with 10 gradient steps every 8 env steps costs
 # about 190 ms per gradient step here (one thread, AMD EPYC Zen 5), over 3 hours a run, so the
 # budget takes batch 64 and one gradient step per env step (as gcg.yml and dqn.yml do). Actor and
-# critic each have their own CNN (SB3's default); whether to share one is one of the settings
-# tried (docs/benchmarks.md, "Hyperparameters of the comparison").
+# critic each have their own CNN (SB3's default): chosen on seeds 1000-1001 over one shared CNN
+# (which drove 3 m on both seeds), with or without SB3's lr, tau and no gSDE (docs/benchmarks.md,
+# "Hyperparameters of the comparison").
 # rl-baselines3-zoo's format: one section per env id with policy, n_timesteps (the budget in env
 # steps) and the constructor arguments, so `python -m rl_zoo3.train --algo sac --env <id>
 # --gym-packages gcg_envs --conf-file gcg_bench/hyperparams/sac.yml` trains with them.
