@@ -21,9 +21,14 @@
   exploration_fraction: 0.2
   exploration_final_eps: 0.01
   optimize_memory_usage: false
+# GCGHallwayDiscrete-v0: a gradient step per env step at lr 1e-4 (Q2), chosen on seeds 1000-1001
+# over `.defaults` (Q0) and a gradient step per env step at lr 5e-5 (Q1) (docs/benchmarks.md,
+# "Hyperparameters of the comparison").
 GCGHallwayDiscrete-v0:
   <<: *defaults
   n_timesteps: 50000
+  learning_rate: 1.0e-4
+  train_freq: 1
 # highway-fast-v0 (not tuned here): dqn.yml's rule, highway-env's own SB3 DQN settings at the
 # comparison's 15k steps.
 highway-fast-v0:
