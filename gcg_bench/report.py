@@ -118,7 +118,7 @@ def write_report(root: Path, results: list[dict[str, Any]], reference_algo: str 
     groups = group_results(results)
     envs = sorted({env for env, _ in groups})
     algos = sorted({algo for _, algo in groups}, key=lambda a: (a != reference_algo, a))
-    colors = {algo: f"C{i}" for i, algo in enumerate(algos)}
+    colors = dict(zip(algos, _palette(len(algos)), strict=True))
 
     _save_figure(root / CURVES_PNG, _plot_curves(groups, envs, algos, colors))
     _save_figure(root / COLLISIONS_PNG, _plot_collisions(groups, envs, algos, colors))
@@ -151,6 +151,17 @@ def write_report(root: Path, results: list[dict[str, Any]], reference_algo: str 
 
 
 # --- markdown ---------------------------------------------------------------------------------
+
+
+def _palette(n: int) -> list[Any]:
+    """``n`` colours, one per algorithm: tab10's ten (matplotlib's default cycle), then tab20's
+    lighter shades of them, so that up to 20 algorithms are told apart (past 20 they repeat)."""
+    import matplotlib
+
+    tab20 = matplotlib.colormaps["tab20"]
+    shades = [tab20(i) for i in range(tab20.N)]  # an integer picks a listed colour
+    order = [*shades[0::2], *shades[1::2]]  # tab20's even colours are tab10's
+    return [order[i % len(order)] for i in range(n)]
 
 
 def _distinct(values: Iterable[Any]) -> list[Any]:

@@ -330,6 +330,16 @@ def test_the_tables_of_record_bold_the_best_baseline_and_give_a_verdict():
     assert "**GCG behind**" in text.split("### GCG-Nav 50k: EnvC-v0")[1]
 
 
+def test_each_algorithm_of_a_report_has_its_own_colour_up_to_twenty():
+    import matplotlib.colors as mcolors
+
+    from gcg_bench.report import _palette
+
+    colours = [mcolors.to_hex(c) for c in _palette(20)]
+    assert len(set(colours)) == 20  # C0-C9 alone would repeat from the eleventh algorithm
+    assert colours[:10] == [mcolors.to_hex(f"C{i}") for i in range(10)]  # matplotlib's default
+
+
 def test_report_reads_several_folders_and_refuses_a_run_found_twice(tmp_path, capsys):
     from gcg_bench.cli import main
 
