@@ -153,17 +153,6 @@ def write_report(root: Path, results: list[dict[str, Any]], reference_algo: str 
 # --- markdown ---------------------------------------------------------------------------------
 
 
-def _palette(n: int) -> list[Any]:
-    """``n`` colours, one per algorithm: tab10's ten (matplotlib's default cycle), then tab20's
-    lighter shades of them, so that up to 20 algorithms are told apart (past 20 they repeat)."""
-    import matplotlib
-
-    tab20 = matplotlib.colormaps["tab20"]
-    shades = [tab20(i) for i in range(tab20.N)]  # an integer picks a listed colour
-    order = [*shades[0::2], *shades[1::2]]  # tab20's even colours are tab10's
-    return [order[i % len(order)] for i in range(n)]
-
-
 def _distinct(values: Iterable[Any]) -> list[Any]:
     """Distinct values in order of first appearance (unhashable ones compared as JSON)."""
     seen: dict[str, Any] = {}
@@ -419,6 +408,17 @@ def _notes(groups: dict[tuple[str, str], Group]) -> list[str]:
 
 
 # --- plots ------------------------------------------------------------------------------------
+
+
+def _palette(n: int) -> list[Any]:
+    """``n`` colours, one per algorithm: tab10's ten (matplotlib's default cycle), then tab20's
+    lighter shades of them, so that up to 20 algorithms are told apart (past 20 they repeat)."""
+    import matplotlib
+
+    tab20 = matplotlib.colormaps["tab20"]
+    shades = [tab20(i) for i in range(tab20.N)]  # an integer picks a listed colour
+    order = [*shades[0::2], *shades[1::2]]  # tab20's even colours are tab10's
+    return [order[i % len(order)] for i in range(n)]
 
 
 def _panels(envs: list[str]) -> tuple[Any, list[Any]]:
