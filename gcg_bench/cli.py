@@ -168,7 +168,11 @@ def _parser() -> argparse.ArgumentParser:
         nargs="*",
         help="more results folders reported with OUT (e.g. earlier runs of the same cells)",
     )
-    report.add_argument("--reference", default="gcg", help="algo compared with the others")
+    report.add_argument(
+        "--reference",
+        default="gcg",
+        help="algo compared with the others (on an env it did not run on, the env's GCG of record)",
+    )
     commands.add_parser("list", help="show the algorithms, envs and their settings")
     enjoy = commands.add_parser(
         "enjoy", help="write a GIF of a pretrained or saved agent driving an env"

@@ -20,6 +20,7 @@ from typing import Any
 import numpy as np
 
 from gcg_bench.record_tables import record_tables
+from gcg_bench.registry import gcg_of_record
 from gcg_bench.results import atomic_write
 from gcg_bench.stats import (
     bootstrap_ci,
@@ -107,7 +108,12 @@ def group_results(results: Iterable[dict[str, Any]]) -> dict[tuple[str, str], Gr
 
 
 def write_report(root: Path, results: list[dict[str, Any]], reference_algo: str = "gcg") -> Path:
-    """Write ``root/report.md`` and its PNGs (each atomically); return the report's path."""
+    """Write ``root/report.md`` and its PNGs (each atomically); return the report's path.
+
+    :param reference_algo: the algo the others are compared with (P(reference > algo), and
+        P(reference slower) in the speed tables); on an env it did not run on, the env's GCG of
+        record (:func:`gcg_bench.registry.gcg_of_record`: gcg-uncertain on the forest).
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -117,6 +123,10 @@ def write_report(root: Path, results: list[dict[str, Any]], reference_algo: str 
     root.mkdir(parents=True, exist_ok=True)
     groups = group_results(results)
     envs = sorted({env for env, _ in groups})
+    refs = {
+        env: reference_algo if (env, reference_algo) in groups else gcg_of_record(env)
+        for env in envs
+    }
     algos = sorted({algo for _, algo in groups}, key=lambda a: (a != reference_algo, a))
     colors = dict(zip(algos, _palette(len(algos)), strict=True))
 
@@ -131,7 +141,7 @@ def write_report(root: Path, results: list[dict[str, Any]], reference_algo: str 
         "",
         f"![Learning curves: IQM across seeds with 95% bootstrap band]({CURVES_PNG})",
         "",
-        *_tables(groups, envs, algos, reference_algo),
+        *_tables(groups, envs, algos, reference_algo, refs),
         "## Training collisions",
         "",
         f"![Cumulative training collisions: mean across seeds, range shaded]({COLLISIONS_PNG})",
@@ -142,7 +152,7 @@ def write_report(root: Path, results: list[dict[str, Any]], reference_algo: str 
         "",
         f"![Mean training speed and collision speed between eval points]({TRAINING_SPEED_PNG})",
         "",
-        *_speed_tables(groups, envs, algos, reference_algo),
+        *_speed_tables(groups, envs, algos, refs),
         *_notes(groups),
     ]
     path = root / "report.md"
@@ -211,7 +221,8 @@ def _header(
         "Score = a run's mean eval distance before collision [m] at the last eval point all its "
         "seeds share. IQM = interquartile mean across seeds; CIs are 95% percentile bootstrap "
         f"over seeds (2000 resamples). P({ref} > algo) = probability that a {ref} run scores "
-        "higher than an algo run (Mann–Whitney U / n·m, ties count 1/2).",
+        "higher than an algo run (Mann–Whitney U / n·m, ties count 1/2); on an env without "
+        f"{ref} runs, the env's GCG of record takes its place.",
         "",
     ]
     return lines
@@ -283,15 +294,21 @@ def _table(title: str, rows: list[str], ref: str) -> list[str]:
 
 
 def _tables(
-    groups: dict[tuple[str, str], Group], envs: list[str], algos: list[str], ref: str
+    groups: dict[tuple[str, str], Group],
+    envs: list[str],
+    algos: list[str],
+    ref: str,
+    refs: dict[str, str],
 ) -> list[str]:
+    """The final-performance table of each env (compared with ``refs[env]``), then the one over
+    all envs (compared with ``ref``)."""
     lines = ["## Final performance", ""]
     for env in envs:
         present = [a for a in algos if (env, a) in groups]
-        rows = [_row(groups, [env], a, ref) for a in present]
+        rows = [_row(groups, [env], a, refs[env]) for a in present]
         last = sorted({int(groups[env, a].steps[-1]) for a in present if groups[env, a].steps.size})
         at = f" (final eval at {' / '.join(map(str, last))} env steps)" if last else ""
-        lines += _table(f"{env}{at}", rows, ref)
+        lines += _table(f"{env}{at}", rows, refs[env])
     multi = [a for a in algos if sum((e, a) in groups for e in envs) > 1]
     if len(envs) > 1 and multi:
         rows = [_row(groups, envs, a, ref) for a in multi]
@@ -305,7 +322,7 @@ def _tables(
 
 
 def _speed_tables(
-    groups: dict[tuple[str, str], Group], envs: list[str], algos: list[str], ref: str
+    groups: dict[tuple[str, str], Group], envs: list[str], algos: list[str], refs: dict[str, str]
 ) -> list[str]:
     """Per env whose speeds vary (speed actions): mean across seeds of the collision speed and
     the training speed in each interval between eval points, then the speeds after warm-up."""
@@ -341,7 +358,7 @@ def _speed_tables(
                     for s in steps
                 ]
                 lines.append(f"| {g.algo} | {label} | " + " | ".join(cells) + " |")
-        lines += ["", *_warmup_speed_table(env, present, ref)]
+        lines += ["", *_warmup_speed_table(env, present, refs[env])]
     return lines
 
 

@@ -24,8 +24,8 @@
   speed_cost:
     task_weight: 1.0
     collision_weight: 10.0
-# Both envs (nothing tuned for either) at the 50k-step budget; the forest comparison in
-# docs/benchmarks.md ran 30k steps for cost (`--steps 30000`).
+# Both envs at the 50k-step budget, nothing tuned for either (docs/benchmarks.md runs the
+# forest's at seeds 10-12).
 GCGHallway-v0-speed:
   <<: *defaults
   n_timesteps: 50000

@@ -302,6 +302,23 @@ def test_speeds_after_warmup_against_hand_computed_means(tmp_path):
     assert speed[-1] == "1.00 [1.00, 1.00]"  # every gcg-uncertain seed collides slower
 
 
+def test_an_env_without_the_reference_is_compared_with_its_gcg_of_record(tmp_path):
+    runs = [make_run("GCGForest3D-v0", "gcg-uncertain", s, 10.0 + s) for s in range(2)]
+    runs += [make_run("GCGForest3D-v0", "ppo", s, 1.0 + s) for s in range(2)]
+    runs += [
+        make_run("GCGHallway-v0", a, s, f + s)
+        for a, f in (("gcg", 5.0), ("ppo", 50.0))
+        for s in range(2)
+    ]
+    report = write_report(tmp_path, runs).read_text()  # reference gcg: absent on the forest
+    forest = report.split("### GCGForest3D-v0 (final eval", 1)[1].split("\n#", 1)[0]
+    assert "P(gcg-uncertain > algo)" in forest
+    assert table_row(report, "GCGForest3D-v0 (final eval", "ppo")[-1] == "1.00 [1.00, 1.00]"
+    assert table_row(report, "GCGHallway-v0 (final eval", "ppo")[-1] == "0.00 [0.00, 0.00]"
+    warmup = table_row(report, "GCGForest3D-v0: speeds after", "ppo")
+    assert warmup[-1].startswith("0.50 [")  # gcg-uncertain's and ppo's seeds: the same speeds
+
+
 def test_the_tables_of_record_bold_the_best_baseline_and_give_a_verdict():
     from gcg_bench.record_tables import record_tables
     from gcg_bench.report import group_results
