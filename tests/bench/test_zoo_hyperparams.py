@@ -99,7 +99,7 @@ def test_every_section_has_a_policy_and_the_benchmark_budget():
         assert set(hp.sections(algo)) == {e for a, e in PAIRS if a == algo}, algo
 
 
-RECORDS = ["comparison", "comparison_100k", "highway", "uncertainty"]
+RECORDS = ["comparison", "comparison_100k", "highway", "gcg_nav_50k"]
 
 
 @pytest.mark.parametrize("folder", RECORDS)
